@@ -1,0 +1,82 @@
+"""Drive deviation at the upper rope ends (eq. 25, MODEL.md section 6)."""
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._pytree import as_float, check, pytree_dataclass, set_field
+
+
+@pytree_dataclass
+class DriveDeviation:
+    """Upper-end displacement e_i(t) of each rope from drum radius error and out-of-roundness.
+
+        e_i = kappa_s_i R sin(n_i (l - l0) / R + alpha_i) + xi_i (l - l0)        (25)
+
+    kappa_s [-] out-of-roundness amplitude relative to R, lobes n_i [-] (integers >= 0),
+    alpha [rad] phase, xi [-] radius-error coefficient. Each is a scalar (all ropes) or a
+    ``(k,)`` array; they are broadcast against the number of ropes at simulation time.
+    """
+
+    kappa_s: jnp.ndarray = 0.0
+    lobes: jnp.ndarray = 1.0
+    alpha: jnp.ndarray = 0.0
+    xi: jnp.ndarray = 0.0
+
+    def __post_init__(self):
+        for name in ("kappa_s", "lobes", "alpha", "xi"):
+            value = as_float(getattr(self, name), name)
+            if value.ndim > 1:
+                raise ValueError(f"{name} has shape {tuple(value.shape)}; it must be a scalar or one value per rope")
+            set_field(self, name, value)
+        check("kappa_s", self.kappa_s, ">= 0", lambda x: x >= 0)
+        check("lobes", self.lobes, "integers >= 0", lambda x: (x >= 0) & (x == np.round(x)))
+        check("alpha", self.alpha, "finite", lambda x: x == x)
+        check("xi", self.xi, "finite and > -1", lambda x: x > -1)
+
+    @classmethod
+    def paper(cls, xi: float = 0.001, kappa_s: float = 1e-3, n_ropes: int = 2) -> "DriveDeviation":
+        """The paper's case: out-of-roundness on all drums, lobes n_i = i, alpha = 0, and
+        radius error ``xi`` on rope 2 only (xi_1 = 0)."""
+        xis = jnp.zeros((n_ropes,), dtype=jnp.float64)
+        if n_ropes >= 2:
+            xis = xis.at[1].set(jnp.asarray(xi, dtype=jnp.float64))
+        return cls(kappa_s=kappa_s, lobes=jnp.arange(1, n_ropes + 1, dtype=jnp.float64),
+                   alpha=0.0, xi=xis)
+
+    def for_ropes(self, k: int) -> "DriveDeviation":
+        """Copy with every field broadcast to shape ``(k,)`` (a clear error if impossible)."""
+        out = {}
+        for name in ("kappa_s", "lobes", "alpha", "xi"):
+            value = getattr(self, name)
+            if value.ndim == 1 and value.shape[0] != k:
+                raise ValueError(f"DriveDeviation.{name} has {value.shape[0]} values but the hoist has {k} ropes")
+            out[name] = jnp.broadcast_to(value, (k,))
+        obj = object.__new__(DriveDeviation)
+        for name, value in out.items():
+            set_field(obj, name, value)
+        return obj
+
+    def displacement(self, length, velocity, acceleration, l0, R):
+        """e, de/dt, d2e/dt2 of each rope [m, m/s, m/s^2], each of shape ``(k,)``.
+
+        Exact derivatives by the chain rule through l(t): with p = n (l - l0)/R + alpha,
+        de/dt = (kappa_s n cos p + xi) v and
+        d2e/dt2 = (kappa_s n cos p + xi) a - kappa_s n^2 sin p v^2 / R.
+        """
+        s = length - l0
+        p = self.lobes * s / R + self.alpha
+        e = self.kappa_s * R * jnp.sin(p) + self.xi * s
+        slope = self.kappa_s * self.lobes * jnp.cos(p) + self.xi
+        de = slope * velocity
+        dde = slope * acceleration - self.kappa_s * self.lobes**2 * jnp.sin(p) * velocity**2 / R
+        return e, de, dde
+
+    def excitation_frequencies(self, velocity, R):
+        """f_i = n_i v / (2 pi R) [Hz] (Figure 8), shape ``(..., k)`` for ``velocity`` ``(...)``."""
+        return self.lobes * jnp.asarray(velocity)[..., None] / (2.0 * jnp.pi * R)
+
+    def to_dict(self) -> dict:
+        return {name: np.asarray(getattr(self, name)).tolist() for name in ("kappa_s", "lobes", "alpha", "xi")}
+
+

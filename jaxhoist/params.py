@@ -1,0 +1,118 @@
+"""Physical parameters of a parallel hoist (MODEL.md section 7, Table 1)."""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ._pytree import as_float, broadcast_rope, check, pytree_dataclass, set_field, static_field
+
+#: Rope fields: one value per rope, stored as ``(k,)`` float64 arrays.
+ROPE_FIELDS = ("rho", "J", "Qa", "Qb", "Qc", "Qd", "zeta_u", "zeta_th")
+#: Scalar fields of the conveyance, guides and drums.
+SCALAR_FIELDS = ("m_c", "J_cx", "J_cz", "k_c", "c_c", "r1", "r2", "d", "R", "g")
+
+_POSITIVE = "> 0"
+_NONNEG = ">= 0"
+_RULES = {
+    "rho": (_POSITIVE, lambda x: x > 0),
+    "J": (_POSITIVE, lambda x: x > 0),
+    "Qa": (_POSITIVE, lambda x: x > 0),
+    "Qd": (_POSITIVE, lambda x: x > 0),
+    "Qb": ("finite", lambda x: x == x),
+    "Qc": ("finite", lambda x: x == x),
+    "zeta_u": (_NONNEG, lambda x: x >= 0),
+    "zeta_th": (_NONNEG, lambda x: x >= 0),
+    "m_c": (_POSITIVE, lambda x: x > 0),
+    "J_cx": (_POSITIVE, lambda x: x > 0),
+    "J_cz": (_POSITIVE, lambda x: x > 0),
+    "k_c": (_NONNEG, lambda x: x >= 0),
+    "c_c": (_NONNEG, lambda x: x >= 0),
+    "r1": (_NONNEG, lambda x: x >= 0),
+    "r2": (_NONNEG, lambda x: x >= 0),
+    "d": (_NONNEG, lambda x: x >= 0),
+    "R": (_POSITIVE, lambda x: x > 0),
+    "g": (_POSITIVE, lambda x: x > 0),
+}
+
+
+@pytree_dataclass
+class HoistParams:
+    """Ropes, conveyance and guides of a k-rope hoist. SI units throughout.
+
+    Rope fields (each a ``(k,)`` array; a scalar is broadcast to all ropes):
+      rho [kg/m] mass per length, J [kg m^2/m] polar inertia per length,
+      Qa [N] axial stiffness, Qb, Qc [N m] tension-torsion coupling (Costello),
+      Qd [N m^2] torsional stiffness, zeta_u, zeta_th [s] damping coefficients.
+    Scalar fields: m_c [kg] conveyance mass, J_cx [kg m^2] inertia about the vertical
+      axis (theta_c), J_cz [kg m^2] inertia about the horizontal axis (phi_c), k_c [N/m] and
+      c_c [N s/m] guide stiffness and damping, r1, r2 [m] guide lever arms, d [m] distance
+      between adjacent ropes, R [m] drum radius, g [m/s^2] gravity.
+    ``n_ropes`` (k) is static. Rope i is attached at s_i d from the conveyance centre,
+    s_i = (k + 1)/2 - i (MODEL.md section 4).
+    """
+
+    rho: jnp.ndarray
+    J: jnp.ndarray
+    Qa: jnp.ndarray
+    Qb: jnp.ndarray
+    Qc: jnp.ndarray
+    Qd: jnp.ndarray
+    zeta_u: jnp.ndarray
+    zeta_th: jnp.ndarray
+    m_c: jnp.ndarray
+    J_cx: jnp.ndarray
+    J_cz: jnp.ndarray
+    k_c: jnp.ndarray
+    c_c: jnp.ndarray
+    r1: jnp.ndarray
+    r2: jnp.ndarray
+    d: jnp.ndarray
+    R: jnp.ndarray
+    g: jnp.ndarray = 9.81
+    n_ropes: int = static_field(default=2)
+
+    def __post_init__(self):
+        k = self.n_ropes
+        if not isinstance(k, int) or isinstance(k, bool) or k < 1:
+            raise ValueError(f"n_ropes = {k!r} is invalid; it must be an integer >= 1")
+        for name in ROPE_FIELDS:
+            set_field(self, name, broadcast_rope(getattr(self, name), k, name))
+        for name in SCALAR_FIELDS:
+            value = as_float(getattr(self, name), name)
+            if value.ndim != 0:
+                raise ValueError(f"{name} has shape {tuple(value.shape)}; it must be a scalar")
+            set_field(self, name, value)
+        for name, (rule, ok) in _RULES.items():
+            check(name, getattr(self, name), rule, ok)
+        # Costello's stiffness must be positive definite, or the rope has no stable rest state.
+        check("Qa*Qd - Qb*Qc", self.Qa * self.Qd - self.Qb * self.Qc,
+              "> 0 (Qa Qd > Qb Qc: a positive-definite rope)", lambda x: x > 0)
+        check("Qa*Qd - ((Qb+Qc)/2)^2", self.Qa * self.Qd - 0.25 * (self.Qb + self.Qc) ** 2,
+              "> 0 (the symmetric stiffness of eq. (3) must be positive definite)", lambda x: x > 0)
+
+    @classmethod
+    def paper(cls, n_ropes: int = 2, **overrides) -> "HoistParams":
+        """Table 1 of the paper (decimal points restored as in MODEL.md section 7).
+
+        With ``n_ropes != 2`` every rope gets the paper's rope values and the conveyance is
+        unchanged (each rope carries ``m_c / k``). ``overrides`` replace any field.
+        """
+        values = dict(
+            rho=11.5, J=4.518e-3, Qa=1.746e8, Qb=8.539e5, Qc=7.969e5, Qd=1.227e4,
+            zeta_u=1.3e-4, zeta_th=1.3e-4, m_c=20e3, J_cx=8.313e3, J_cz=1.155e4,
+            k_c=8e5, c_c=6.7e4, r1=1.1, r2=0.8, d=0.35, R=2.5, g=9.81,
+        )
+        values.update(overrides)
+        return cls(n_ropes=n_ropes, **values)
+
+    @property
+    def offsets(self) -> jnp.ndarray:
+        """Dimensionless attachment offsets s_i = (k+1)/2 - i, shape ``(k,)``."""
+        k = self.n_ropes
+        return (k + 1) / 2.0 - jnp.arange(1, k + 1, dtype=jnp.float64)
+
+    def to_dict(self) -> dict:
+        """Plain-Python dictionary (lists for rope fields), e.g. for JSON metadata."""
+        out = {name: [float(x) for x in getattr(self, name)] for name in ROPE_FIELDS}
+        out.update({name: float(getattr(self, name)) for name in SCALAR_FIELDS})
+        out["n_ropes"] = self.n_ropes
+        return out

@@ -1,0 +1,380 @@
+"""The simulation driver: configuration, initial state, the scanned Newmark loop, results."""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+import warnings
+from functools import partial
+from typing import NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import constraints as cons
+from ._pytree import is_concrete
+from .assembly import Layout, assemble
+from .deviation import DriveDeviation
+from .newmark import compliance, consistent_acceleration, correct, predict, step_acceleration
+from .params import HoistParams
+
+SLACK_MODES = ("hard", "smooth", "off")
+INITIAL_STATES = ("static", "zero")
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverConfig:
+    """Static solver choices (hashable; changing one recompiles).
+
+    n_elements: elements per rope (n >= 1). dt [s]: time step. t_end [s]: simulated time
+    (None: the profile's ``duration``). record_every: steps between recorded samples.
+    slack: "hard" (the paper's 0/1 switching with a plastic re-tightening impact),
+    "smooth" (sigmoid mask of width ``temperature``, for gradients) or "off" (always tight).
+    temperature [-]: smooth-mask width, relative to the static tension m_c g / k.
+    beta, gamma: Newmark parameters (default average acceleration 1/4, 1/2).
+    initial: "static" (static equilibrium at t = 0) or "zero" (the paper's literal Q = 0).
+    """
+
+    n_elements: int = 5
+    dt: float = 1e-3
+    t_end: Optional[float] = None
+    record_every: int = 10
+    slack: str = "hard"
+    temperature: float = 0.05
+    beta: float = 0.25
+    gamma: float = 0.5
+    initial: str = "static"
+
+    def __post_init__(self):
+        def bad(name, rule):
+            raise ValueError(f"SolverConfig.{name} = {getattr(self, name)!r} is invalid; it must be {rule}")
+
+        if not _is_int(self.n_elements) or self.n_elements < 1:
+            bad("n_elements", "an integer >= 1")
+        if not _is_pos(self.dt):
+            bad("dt", "a finite number > 0 [s]")
+        if self.t_end is not None and not _is_pos(self.t_end):
+            bad("t_end", "None or a finite number > 0 [s]")
+        if not _is_int(self.record_every) or self.record_every < 1:
+            bad("record_every", "an integer >= 1")
+        if self.slack not in SLACK_MODES:
+            bad("slack", f"one of {SLACK_MODES}")
+        if not _is_pos(self.temperature):
+            bad("temperature", "a finite number > 0")
+        if not (isinstance(self.beta, (int, float)) and 0 < self.beta <= 0.5):
+            bad("beta", "in (0, 0.5]")
+        if not (isinstance(self.gamma, (int, float)) and 0 < self.gamma <= 1.0):
+            bad("gamma", "in (0, 1]")
+        if self.initial not in INITIAL_STATES:
+            bad("initial", f"one of {INITIAL_STATES}")
+
+    def replace(self, **changes) -> "SolverConfig":
+        return dataclasses.replace(self, **changes)
+
+
+def _is_int(x):
+    return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+
+
+def _is_pos(x):
+    return isinstance(x, (int, float, np.floating, np.integer)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+
+
+class Result(NamedTuple):
+    """Recorded response; ``steps`` = recorded samples (t = 0 included). SI units.
+
+    t, length: ``(steps,)`` [s], [m].
+    tension_bottom, tension_top: ``(steps, k)`` [N], total (static + dynamic) tension at
+      x = l (eqs. 4, 6, from the strain) and at x = 0 (reaction of the upper-end constraint).
+    torque_bottom, torque_top: ``(steps, k)`` [N m], likewise (eqs. 5, 7; reaction at x = 0).
+    conveyance_disp: ``(steps, 3)`` u_c [m], theta_c [rad], phi_c [rad] (dynamic, from the
+      static state); conveyance_acc: their second derivatives [m/s^2, rad/s^2]. d2u_c/dt2 is
+      relative to the hoisting motion: the absolute acceleration is a(t) + d2u_c/dt2.
+    slack: ``(steps, k)`` bool, attachment inactive (mask < 1/2). mask: ``(steps, k)``.
+    deviation: ``(steps, k)`` [m] upper-end displacement e_i(t).
+    constraint_residual: ``(steps,)`` max |G Q - b| over the active rows [m or rad].
+    """
+
+    t: jnp.ndarray
+    length: jnp.ndarray
+    tension_bottom: jnp.ndarray
+    tension_top: jnp.ndarray
+    torque_top: jnp.ndarray
+    torque_bottom: jnp.ndarray
+    conveyance_disp: jnp.ndarray
+    conveyance_acc: jnp.ndarray
+    slack: jnp.ndarray
+    mask: jnp.ndarray
+    deviation: jnp.ndarray
+    constraint_residual: jnp.ndarray
+
+
+class State(NamedTuple):
+    """Scan carry: step index, Q, Q', Q'' ``(D,)``, multipliers ``(4k,)``, mask ``(k,)``."""
+
+    i: jnp.ndarray
+    Q: jnp.ndarray
+    V: jnp.ndarray
+    A: jnp.ndarray
+    lam: jnp.ndarray
+    mask: jnp.ndarray
+
+
+class _Frame(NamedTuple):
+    length: jnp.ndarray
+    system: tuple
+    b: jnp.ndarray
+    db: jnp.ndarray
+    ddb: jnp.ndarray
+    e: jnp.ndarray
+    comp: jnp.ndarray
+
+
+def _frame(params, profile, dev, cfg, t, side):
+    """Everything time-dependent at ``t``: matrices, constraint right-hand sides."""
+    l, v, a = profile.kinematics(t, side)
+    e, de, dde = dev.displacement(l, v, a, profile.l0, params.R)
+    stiff = cons.link_stiffness(params, l, cfg.n_elements)
+    comp = jnp.concatenate([jnp.ones(2 * params.n_ropes), compliance(stiff, cfg.dt, cfg.beta),
+                            jnp.ones(params.n_ropes)])
+    return _Frame(l, assemble(params, l, v, a, cfg.n_elements), cons.rhs(e), cons.rhs(de),
+                  cons.rhs(dde), e, comp)
+
+
+def _bottom_strains(Q, layout, length):
+    """Strain eps = u_x and twist phi = theta_x at x = l of every rope, each ``(k,)``."""
+    n = layout.n
+    dN1 = jnp.array([1.0, -4.0, 3.0]) * n / length  # N_x at s = 1
+    ropes = jnp.arange(layout.k)[:, None]
+    nodes = 2 * n - 2 + jnp.arange(3)[None, :]
+    return Q[layout.u(ropes, nodes)] @ dN1, Q[layout.theta(ropes, nodes)] @ dN1
+
+
+def _bottom_loads(params, Q, layout, length):
+    """Tension [N] (eqs. 4, 6) and torque [N m] (eqs. 5, 7) at x = l, each ``(k,)``."""
+    eps, phi = _bottom_strains(Q, layout, length)
+    T0 = params.m_c * params.g / params.n_ropes
+    return T0 + params.Qa * eps + params.Qb * phi, T0 * params.Qc / params.Qa + params.Qc * eps + params.Qd * phi
+
+
+def _gaps(G, Q, k):
+    """Attachment gaps u_{i,2n} - u_c - s_i d phi_c [m], ``(k,)`` (> 0: excess rope)."""
+    return (G @ Q)[2 * k: 3 * k]
+
+
+def _new_mask(params, cfg, layout, G, Q, mask, length):
+    """Mask after a step. hard: tight -> slack when T(l) < 0, slack -> tight when gap <= 0."""
+    k = layout.k
+    T, _ = _bottom_loads(params, Q, layout, length)
+    gap = _gaps(G, Q, k)
+    if cfg.slack == "off":
+        return jnp.ones_like(mask)
+    if cfg.slack == "hard":
+        return jnp.where(mask > 0.5, T >= 0.0, gap <= 0.0).astype(mask.dtype)
+    # smooth: indicator of contact, positive when tight; tension and gap both in units of
+    # the static load m_c g / k (the gap through the link stiffness).
+    T_ref = params.m_c * params.g / k
+    stiff = cons.link_stiffness(params, length, layout.n)
+    z = T / T_ref - gap * stiff / T_ref
+    return jax.nn.sigmoid(z / cfg.temperature)
+
+
+def _step(params, profile, dev, cfg, layout, G, state: State) -> State:
+    """One constrained Newmark step t_n -> t_{n+1}, mask update, impact and restarts."""
+    dt, beta, gamma = cfg.dt, cfg.beta, cfg.gamma
+    t1 = (state.i + 1) * dt
+    fr = _frame(params, profile, dev, cfg, t1, -1)  # left limit: a(t) over this step
+    w = cons.row_weights(state.mask)
+    Qp, Vp = predict(state.Q, state.V, state.A, dt, beta, gamma)
+    A1, lam = step_acceleration(fr.system, G, fr.b, w, fr.comp, Qp, Vp, dt, beta, gamma)
+    Q1, V1 = correct(Qp, Vp, A1, dt, beta, gamma)
+
+    mask = _new_mask(params, cfg, layout, G, Q1, state.mask, fr.length)
+    w1 = cons.row_weights(mask)
+    if cfg.slack == "hard":
+        # Plastic impact at re-attachment: project positions and velocities onto the
+        # active constraints with the mass metric (momentum-conserving), MODEL.md section 5.
+        reattach = jnp.any(mask > state.mask)
+
+        def impact(QV):
+            Q, V = QV
+            return (cons.project(fr.system.M, G, w1, Q, fr.b)[0],
+                    cons.project(fr.system.M, G, w1, V, fr.db)[0])
+
+        Q1, V1 = jax.lax.cond(reattach, impact, lambda QV: QV, (Q1, V1))
+        changed = jnp.any(mask != state.mask)
+    else:
+        changed = jnp.asarray(False)
+
+    _, _, a_left = profile.kinematics(t1, -1)
+    _, _, a_right = profile.kinematics(t1, +1)
+    restart = changed | (a_left != a_right)
+
+    def restart_fn(_):
+        fr_r = _frame(params, profile, dev, cfg, t1, +1)
+        return consistent_acceleration(fr_r.system, G, fr_r.b, fr_r.ddb, w1, fr_r.comp, Q1, V1, dt, beta)
+
+    A1, lam = jax.lax.cond(restart, restart_fn, lambda _: (A1, lam), None)
+    return State(state.i + 1, Q1, V1, A1, lam, mask)
+
+
+def _record(params, profile, dev, cfg, layout, G, state: State) -> Result:
+    """Outputs of one state (no extra solves: reactions come from the stored multipliers)."""
+    k = layout.k
+    t = state.i * cfg.dt
+    l, v, a = profile.kinematics(t)
+    e, _, _ = dev.displacement(l, v, a, profile.l0, params.R)
+    T_b, M_b = _bottom_loads(params, state.Q, layout, l)
+    c = layout.conveyance
+    w = cons.row_weights(state.mask)
+    resid = jnp.max(jnp.where(w > 0.5, jnp.abs(G @ state.Q - cons.rhs(e)), 0.0))
+    return Result(t=t, length=l, tension_bottom=T_b, tension_top=-state.lam[:k],
+                  torque_top=-state.lam[k:2 * k], torque_bottom=M_b,
+                  conveyance_disp=state.Q[c:c + 3], conveyance_acc=state.A[c:c + 3],
+                  slack=state.mask < 0.5, mask=state.mask, deviation=e, constraint_residual=resid)
+
+
+def _initial_state(params, profile, dev, cfg, layout, G) -> State:
+    """Static equilibrium (or Q = 0) at t = 0, then consistent accelerations at t = 0+."""
+    k = params.n_ropes
+    mask = jnp.ones((k,))
+    w = cons.row_weights(mask)
+    fr = _frame(params, profile, dev, cfg, 0.0, +1)
+    D = layout.size
+    if cfg.initial == "static":
+        # K(l0, v = 0, a = 0) Q = F(...) + G^T lambda with all constraints exact.
+        l0, _, _ = profile.kinematics(0.0)
+        st = assemble(params, l0, 0.0, 0.0, cfg.n_elements)
+        Q, _ = cons.solve_kkt(st.K, st.F, G, w, jnp.ones(4 * k), fr.b)
+    else:
+        Q, _ = cons.project(fr.system.M, G, w, jnp.zeros(D), fr.b)
+    V, _ = cons.project(fr.system.M, G, w, jnp.zeros(D), fr.db)
+    A, lam = consistent_acceleration(fr.system, G, fr.b, fr.ddb, w, fr.comp, Q, V, cfg.dt, cfg.beta)
+    return State(jnp.asarray(0, dtype=jnp.int64), Q, V, A, lam, mask)
+
+
+def _prepare(params, dev, cfg):
+    layout = Layout(params.n_ropes, cfg.n_elements)
+    return layout, cons.matrix(params, layout), dev.for_ropes(params.n_ropes)
+
+
+@partial(jax.jit, static_argnames=("cfg",))
+def _start(params, profile, dev, cfg):
+    layout, G, dev = _prepare(params, dev, cfg)
+    state = _initial_state(params, profile, dev, cfg, layout, G)
+    return state, _record(params, profile, dev, cfg, layout, G, state)
+
+
+def _advance_impl(params, profile, dev, cfg, state, n_records):
+    layout, G, dev = _prepare(params, dev, cfg)
+
+    def inner(s, _):
+        return _step(params, profile, dev, cfg, layout, G, s), None
+
+    def outer(s, _):
+        s, _ = jax.lax.scan(inner, s, None, length=cfg.record_every)
+        return s, _record(params, profile, dev, cfg, layout, G, s)
+
+    return jax.lax.scan(outer, state, None, length=n_records)
+
+
+_advance = jax.jit(_advance_impl, static_argnames=("cfg", "n_records"))
+
+
+@partial(jax.jit, static_argnames=("cfg", "n_records"))
+def _run(params, profile, dev, cfg, n_records):
+    state, rec0 = _start(params, profile, dev, cfg)
+    _, recs = _advance_impl(params, profile, dev, cfg, state, n_records)
+    return _concat(rec0, recs)
+
+
+def _concat(rec0, recs):
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b], axis=0), rec0, recs)
+
+
+def n_records(profile, cfg: SolverConfig) -> int:
+    """Number of recorded intervals (samples minus one) for ``profile`` under ``cfg``."""
+    t_end = cfg.t_end
+    if t_end is None:
+        if not is_concrete(profile.duration):
+            raise ValueError("SolverConfig.t_end must be given when the profile is traced (under jit/vmap)")
+        t_end = float(profile.duration)
+    steps = t_end / cfg.dt
+    n_steps = int(round(steps))
+    if abs(steps - n_steps) > 1e-6 * max(1.0, steps):
+        raise ValueError(f"SolverConfig.t_end = {t_end:g} s is not a whole number of steps of dt = {cfg.dt:g} s")
+    if n_steps % cfg.record_every:
+        raise ValueError(f"the {n_steps} steps of t_end = {t_end:g} s are not a multiple of "
+                         f"SolverConfig.record_every = {cfg.record_every}")
+    return n_steps // cfg.record_every
+
+
+def _check_inputs(params, profile, dev, cfg):
+    if not isinstance(params, HoistParams):
+        raise TypeError(f"params must be a HoistParams, got {type(params).__name__}")
+    if not isinstance(dev, DriveDeviation):
+        raise TypeError(f"deviation must be a DriveDeviation, got {type(dev).__name__}")
+    if not isinstance(cfg, SolverConfig):
+        raise TypeError(f"config must be a SolverConfig, got {type(cfg).__name__}")
+    if not hasattr(profile, "kinematics"):
+        raise TypeError(f"profile must be a TrapezoidalProfile or ConstantLength, got {type(profile).__name__}")
+    dev.for_ropes(params.n_ropes)  # shape errors now, not inside the trace
+    if is_concrete(profile.jump_times):
+        jumps = np.asarray(profile.jump_times) / cfg.dt
+        if np.any(np.abs(jumps - np.round(jumps)) > 1e-6):
+            warnings.warn(f"jumps of a(t) at t = {np.asarray(profile.jump_times).round(6).tolist()} s are not on the "
+                          f"dt = {cfg.dt:g} s grid; the integrator restarts only at grid-aligned jumps, so the "
+                          "time error is first order near them", stacklevel=3)
+
+
+def simulate(params: HoistParams, profile, deviation: DriveDeviation, config: SolverConfig = SolverConfig(),
+             *, progress: bool = False) -> Result:
+    """Simulate the hoist over ``config.t_end`` (default: the whole profile).
+
+    Pure and jit/vmap/grad friendly (config is static). With ``progress=True`` (concrete
+    inputs only) the run is split into chunks that reuse one compiled function and a
+    progress line is printed to stderr. Raises ``FloatingPointError`` when a concrete run
+    produces non-finite values, naming the first bad time.
+    """
+    _check_inputs(params, profile, deviation, config)
+    n_rec = n_records(profile, config)
+    concrete = is_concrete((params, profile, deviation))
+    if progress and concrete:
+        res = _run_chunked(params, profile, deviation, config, n_rec)
+    else:
+        res = _run(params, profile, deviation, config, n_rec)
+    if concrete:
+        _check_finite(res)
+    return res
+
+
+def _run_chunked(params, profile, dev, cfg, n_rec, chunks=20):
+    size = max(1, math.ceil(n_rec / chunks))
+    state, rec0 = _start(params, profile, dev, cfg)
+    parts, done, t0 = [], 0, time.perf_counter()
+    while done < n_rec:
+        m = min(size, n_rec - done)
+        state, recs = _advance(params, profile, dev, cfg, state, m)
+        jax.block_until_ready(recs)
+        parts.append(recs)
+        done += m
+        frac = done / n_rec
+        sys.stderr.write(f"\rsimulating: {100 * frac:5.1f}%  t = {done * cfg.record_every * cfg.dt:8.2f} s"
+                         f"  elapsed {time.perf_counter() - t0:6.1f} s")
+        sys.stderr.flush()
+    sys.stderr.write("\n")
+    recs = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0), *parts)
+    return _concat(rec0, recs)
+
+
+def _check_finite(res: Result):
+    bad = np.zeros(np.shape(res.t), dtype=bool)
+    for name, value in res._asdict().items():
+        arr = np.asarray(value)
+        if arr.dtype.kind == "f":
+            bad |= ~np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1)
+    if bad.any():
+        t_bad = float(np.asarray(res.t)[np.argmax(bad)])
+        raise FloatingPointError(f"simulation diverged at t = {t_bad:.6g} s (non-finite state)")

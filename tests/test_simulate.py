@@ -1,0 +1,111 @@
+"""End-to-end behaviour of the constrained Newmark simulation (short horizons)."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxhoist as jh
+
+P = jh.HoistParams.paper()
+PROFILE = jh.TrapezoidalProfile()
+
+
+def test_static_equilibrium_stays_at_rest():
+    # Frozen length, no deviation, static start: nothing may move (A = 0 to round-off).
+    res = jh.simulate(P, jh.ConstantLength(500.0, duration=2.0), jh.DriveDeviation(),
+                      jh.SolverConfig(dt=1e-3, record_every=10))
+    # Round-off of the 55x55 LU (condition ~1e7) accumulates over 2000 steps: allow 1e-8.
+    for name in ("tension_bottom", "tension_top", "conveyance_disp"):
+        x = np.asarray(getattr(res, name))
+        np.testing.assert_allclose(x, np.broadcast_to(x[0], x.shape), rtol=1e-8, atol=1e-12, err_msg=name)
+    assert np.abs(np.asarray(res.conveyance_acc)).max() < 1e-7
+    # The static bottom tension is m_c g / k plus the small eq. (6) offset Qb phi (MODEL.md s. 8).
+    T = np.asarray(res.tension_bottom[0])
+    assert np.all(np.abs(T - 20e3 * 9.81 / 2) < 500.0)
+    # Top tension of the static state: weight of the rope below plus the conveyance share (eq. 4),
+    # up to the same Qb-coupling offset.
+    np.testing.assert_allclose(np.asarray(res.tension_top[0]), 11.5 * 9.81 * 500 + 98100.0, rtol=5e-3)
+
+
+def test_symmetric_ropes_respond_identically():
+    dev = jh.DriveDeviation(kappa_s=1e-3, lobes=1.0, alpha=0.3, xi=5e-4)  # same on both drums
+    res = jh.simulate(P, PROFILE, dev, jh.SolverConfig(t_end=5.0))
+    T = np.asarray(res.tension_bottom)
+    np.testing.assert_allclose(T[:, 0], T[:, 1], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(res.torque_top[:, 0]), np.asarray(res.torque_top[:, 1]), rtol=1e-9)
+    assert np.abs(np.asarray(res.conveyance_disp[:, 2])).max() < 1e-14  # phi_c = 0
+    assert np.ptp(T[:, 0]) > 1e3  # the response is not trivial
+
+
+def test_constraints_hold_at_every_step_on_tight_ropes():
+    res = jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=5e-4), jh.SolverConfig(t_end=20.0, record_every=1))
+    assert not np.asarray(res.slack).any()
+    assert np.asarray(res.constraint_residual).max() < 1e-12  # metres / radians
+
+
+def test_time_step_convergence_paper_case():
+    """xi = 0.001, first 20 s, dt = 2, 1, 0.5 ms.
+
+    The conveyance rotation phi_c converges at the second order of average-acceleration
+    Newmark. The bottom tension (strain at x = l) also carries rope modes of hundreds of
+    rad/s that are not time-resolved at these steps (phase error), so its pointwise
+    differences fall slowly; its 1 s means converge to a few newtons.
+    """
+    out = {}
+    for dt in (2e-3, 1e-3, 5e-4):
+        out[dt] = jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=1e-3),
+                              jh.SolverConfig(dt=dt, t_end=20.0, record_every=int(round(0.01 / dt))))
+    a, b, c = (out[k] for k in (2e-3, 1e-3, 5e-4))
+    phi = lambda r: np.asarray(r.conveyance_disp)[:, 2]
+    d1, d2 = np.abs(phi(a) - phi(b)).max(), np.abs(phi(b) - phi(c)).max()
+    assert 1.7 < np.log2(d1 / d2) < 2.3, (d1, d2)
+    mean1s = lambda r: np.asarray(r.tension_bottom)[1:].reshape(20, 100, 2).mean(axis=1)
+    e1, e2 = np.abs(mean1s(a) - mean1s(b)).max(), np.abs(mean1s(b) - mean1s(c)).max()
+    assert e2 < e1 and e2 < 10.0, (e1, e2)  # N, i.e. 1e-4 of the static tension
+    inst = np.abs(np.asarray(b.tension_bottom) - np.asarray(c.tension_bottom)).max()
+    assert inst < 0.003 * 98.1e3, inst
+
+
+def test_gradient_wrt_xi_matches_finite_differences():
+    cfg = jh.SolverConfig(t_end=5.0, record_every=10)
+
+    def metric(xi):
+        dev = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0,
+                                xi=jnp.stack([jnp.zeros_like(xi), xi]))
+        res = jh.simulate(P, PROFILE, dev, cfg)
+        return jnp.mean(res.tension_bottom[:, 1] - res.tension_bottom[:, 0])
+
+    xi0, h = 5e-4, 1e-6
+    grad = float(jax.grad(metric)(xi0))
+    fd = (float(metric(xi0 + h)) - float(metric(xi0 - h))) / (2 * h)
+    assert abs(grad - fd) <= 1e-6 * abs(fd), (grad, fd)
+    assert fd < 0  # more rope paid out on drum 2 -> rope 2 carries less
+
+
+def test_jit_and_vmap_over_deviation():
+    cfg = jh.SolverConfig(t_end=1.0, record_every=50)
+    xs = jnp.array([0.0, 1e-3])
+    run = jax.jit(jax.vmap(lambda x: jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=x), cfg).tension_bottom))
+    batched = np.asarray(run(xs))
+    single = np.asarray(jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=1e-3), cfg).tension_bottom)
+    np.testing.assert_allclose(batched[1], single, rtol=1e-12)
+
+
+def test_zero_start_option_and_profile_hold():
+    cfg = jh.SolverConfig(t_end=1.0, initial="zero")
+    res = jh.simulate(P, PROFILE, jh.DriveDeviation(), cfg)
+    np.testing.assert_allclose(np.asarray(res.conveyance_disp[0]), 0.0, atol=1e-15)
+    # Past the end of the profile the length holds at l_max.
+    l, v, a = PROFILE.kinematics(jnp.array([112.0, 130.0]))
+    np.testing.assert_allclose(np.asarray(l), 1566.0, rtol=1e-14)
+    assert float(jnp.abs(v).max()) == 0.0 and float(jnp.abs(a).max()) == 0.0
+
+
+def test_non_finite_run_raises_with_time():
+    bad = P.replace(Qa=1e3, Qd=1.0, Qb=0.0, Qc=0.0)  # absurdly soft rope: huge stretch, still finite
+    res = jh.simulate(bad, jh.ConstantLength(100.0, 0.1), jh.DriveDeviation(), jh.SolverConfig(dt=1e-3))
+    assert np.isfinite(np.asarray(res.tension_bottom)).all()
+    from jaxhoist.simulate import _check_finite
+    broken = res._replace(tension_bottom=res.tension_bottom.at[5, 0].set(jnp.nan))
+    with pytest.raises(FloatingPointError, match="t = 0.05"):
+        _check_finite(broken)
