@@ -1,4 +1,4 @@
-"""Command-line interface: ``jaxhoist simulate`` and ``jaxhoist frequencies``."""
+"""Command-line interface: ``jaxhoist reproduce``, ``simulate`` and ``frequencies``."""
 from __future__ import annotations
 
 import argparse
@@ -46,6 +46,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output .npz file")
     s.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     s.add_argument("--quiet", action="store_true", help="no progress line")
+
+    r = sub.add_parser("reproduce", help="the paper's Figures 4-8, cases.npz and summary.json")
+    r.add_argument("--out", default="figures", help="output directory (default figures/)")
+    r.add_argument("--n-elements", type=int, default=5, help="elements per rope (default 5)")
+    r.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1e-3)")
+    r.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    r.add_argument("--quiet", action="store_true", help="no progress line")
 
     f = sub.add_parser("frequencies", help="natural frequencies of the frozen system")
     f.add_argument("--lengths", type=_float_list, default=[30.0, 500.0, 1566.0], help="rope lengths [m], comma-separated")
@@ -106,11 +113,75 @@ def _cmd_frequencies(args):
         print(f"l = {l:8.1f} m: " + " ".join(f"{x:.3f}" for x in f) + " Hz")
 
 
+REPRODUCE_FILES = ("fig4_profile.png", "fig5_xi0.0005.png", "fig6_xi0.001.png", "fig7_xi0.0015.png",
+                   "fig8_frequencies.png", "cases.npz", "summary.json")
+
+
+def _cmd_reproduce(args):
+    import json
+    import os
+    from pathlib import Path
+
+    import jaxhoist as jh
+    from . import reproduce as rp
+    from .io import check_writable, save_npz
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in REPRODUCE_FILES:
+        check_writable(out / name, args.overwrite)
+    if args.dt <= 0:
+        raise ValueError(f"--dt = {args.dt:g} s must be > 0")
+    cfg = jh.SolverConfig(n_elements=args.n_elements, dt=args.dt, record_every=_record_every(0.01, args.dt))
+    params, profile, devs, cfg, res = rp.paper_cases(cfg=cfg, progress=not args.quiet)
+    track = rp.track_modes(params, profile, np.linspace(0.0, float(profile.duration), 225), args.n_elements)
+    v = np.asarray(profile.kinematics(track.t)[1])
+    exc = np.asarray(jh.DriveDeviation.paper().excitation_frequencies(v, float(params.R)))
+    reson = rp.resonances(track, exc)
+    summary = {"cases": rp.summarize(res, rp.PAPER_XI, reson), "resonances": reson,
+               "config": cfg.__dict__, "settling_time_s": rp.SETTLE}
+
+    from . import plots
+
+    t = np.asarray(res.t[0])
+    figs = {"fig4_profile.png": plots.profile_figure(profile)}
+    for c, (xi, name) in enumerate(zip(rp.PAPER_XI, REPRODUCE_FILES[1:4])):
+        case = jax_tree_index(res, c)
+        figs[name] = plots.case_figure(t, case, xi, title=f"Figure {5 + c}: xi = {xi:g}")
+    figs["fig8_frequencies.png"] = plots.frequency_figure(track, exc, reson)
+    for name, fig in figs.items():
+        tmp = out / f".{name}.tmp.png"
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, out / name)
+    arrays = {k: np.asarray(getattr(res, k)) for k in RESULT_KEYS}
+    arrays["xi"] = np.asarray(rp.PAPER_XI)
+    meta = {"params": params.to_dict(), "profile": profile.to_dict(), "config": cfg.__dict__,
+            "xi": list(rp.PAPER_XI), "jaxhoist": jh.__version__, "units": "SI (m, s, N, N m, rad)"}
+    save_npz(out / "cases.npz", arrays, meta, overwrite=args.overwrite)
+    tmp = out / ".summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, out / "summary.json")
+    for c in summary["cases"]:
+        print(f"xi = {c['xi']:g}: bottom tension after 5 s "
+              + ", ".join(f"rope {i + 1} {lo / 1e3:.1f}..{hi / 1e3:.1f} kN" for i, (lo, hi) in
+                          enumerate(zip(c["tension_bottom_min_N"], c["tension_bottom_max_N"])))
+              + f"; slack fraction {', '.join(f'{x:.3f}' for x in c['slack_fraction'])}")
+    times = ", ".join(f"{r['time_s']:.1f}" for r in reson)
+    print(f"resonances at t = {times} s")
+    print(f"wrote {len(REPRODUCE_FILES)} files to {out}/")
+
+
+def jax_tree_index(tree, i):
+    import jax
+
+    return jax.tree_util.tree_map(lambda x: x[i], tree)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-        {"simulate": _cmd_simulate, "frequencies": _cmd_frequencies}[args.command](args)
+        {"simulate": _cmd_simulate, "frequencies": _cmd_frequencies, "reproduce": _cmd_reproduce}[args.command](args)
     except _UsageError as exc:
         print(f"jaxhoist: error: {exc}", file=sys.stderr)
         return 2

@@ -260,11 +260,13 @@ def _prepare(params, dev, cfg):
     return layout, cons.matrix(params, layout), dev.for_ropes(params.n_ropes)
 
 
-@partial(jax.jit, static_argnames=("cfg",))
-def _start(params, profile, dev, cfg):
+def _start_impl(params, profile, dev, cfg):
     layout, G, dev = _prepare(params, dev, cfg)
     state = _initial_state(params, profile, dev, cfg, layout, G)
     return state, _record(params, profile, dev, cfg, layout, G, state)
+
+
+_start = jax.jit(_start_impl, static_argnames=("cfg",))
 
 
 def _advance_impl(params, profile, dev, cfg, state, n_records):
@@ -285,7 +287,7 @@ _advance = jax.jit(_advance_impl, static_argnames=("cfg", "n_records"))
 
 @partial(jax.jit, static_argnames=("cfg", "n_records"))
 def _run(params, profile, dev, cfg, n_records):
-    state, rec0 = _start(params, profile, dev, cfg)
+    state, rec0 = _start_impl(params, profile, dev, cfg)
     _, recs = _advance_impl(params, profile, dev, cfg, state, n_records)
     return _concat(rec0, recs)
 
