@@ -109,3 +109,14 @@ def test_non_finite_run_raises_with_time():
     broken = res._replace(tension_bottom=res.tension_bottom.at[5, 0].set(jnp.nan))
     with pytest.raises(FloatingPointError, match="t = 0.05"):
         _check_finite(broken)
+
+
+def test_smooth_mask_matches_off_when_tight():
+    # In a tight case the sigmoid mask is 1 - O(exp(-1/temperature)): the compliant link is
+    # effectively rigid and the response equals the always-tight one.
+    cfg = jh.SolverConfig(t_end=3.0, record_every=20)
+    dev = jh.DriveDeviation.paper(xi=5e-4)
+    smooth = jh.simulate(P, PROFILE, dev, cfg.replace(slack="smooth"))
+    off = jh.simulate(P, PROFILE, dev, cfg.replace(slack="off"))
+    np.testing.assert_allclose(np.asarray(smooth.tension_bottom), np.asarray(off.tension_bottom), rtol=1e-6)
+    assert np.asarray(smooth.mask).min() > 1 - 1e-6
