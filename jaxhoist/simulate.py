@@ -31,8 +31,11 @@ class SolverConfig:
     n_elements: elements per rope (n >= 1). dt [s]: time step. t_end [s]: simulated time
     (None: the profile's ``duration``). record_every: steps between recorded samples.
     slack: "hard" (the paper's 0/1 switching with a plastic re-tightening impact),
-    "smooth" (sigmoid mask of width ``temperature``, for gradients) or "off" (always tight).
-    temperature [-]: smooth-mask width, relative to the static tension m_c g / k.
+    "smooth" (a smooth tension-only contact, for gradients) or "off" (always tight).
+    temperature [-]: width of the smooth contact, delta = temperature * (static stretch of one
+    element) = temperature * (m_c g / k) (l / n) / Qa; the contact force is
+    (m_c g / k) exp(-gap / delta). Smaller is closer to "hard" (and stiffer).
+    contact_iterations: Newton iterations per step on the smooth contact law.
     beta, gamma: Newmark parameters (default average acceleration 1/4, 1/2).
     initial: "static" (static equilibrium at t = 0) or "zero" (the paper's literal Q = 0).
     """
@@ -42,7 +45,8 @@ class SolverConfig:
     t_end: Optional[float] = None
     record_every: int = 10
     slack: str = "hard"
-    temperature: float = 0.05
+    temperature: float = 0.01
+    contact_iterations: int = 4
     beta: float = 0.25
     gamma: float = 0.5
     initial: str = "static"
@@ -63,6 +67,8 @@ class SolverConfig:
             bad("slack", f"one of {SLACK_MODES}")
         if not _is_pos(self.temperature):
             bad("temperature", "a finite number > 0")
+        if not _is_int(self.contact_iterations) or self.contact_iterations < 1:
+            bad("contact_iterations", "an integer >= 1")
         if not (isinstance(self.beta, (int, float)) and 0 < self.beta <= 0.5):
             bad("beta", "in (0, 0.5]")
         if not (isinstance(self.gamma, (int, float)) and 0 < self.gamma <= 1.0):
@@ -173,12 +179,61 @@ def _new_mask(params, cfg, layout, G, Q, mask, length):
         return jnp.ones_like(mask)
     if cfg.slack == "hard":
         return jnp.where(mask > 0.5, T >= 0.0, gap <= 0.0).astype(mask.dtype)
-    # smooth: indicator of contact, positive when tight; tension and gap both in units of
-    # the static load m_c g / k (the gap through the link stiffness).
-    T_ref = params.m_c * params.g / k
-    stiff = cons.link_stiffness(params, length, layout.n)
-    z = T / T_ref - gap * stiff / T_ref
-    return jax.nn.sigmoid(z / cfg.temperature)
+    # smooth: the contact force relative to 1% of the static load (1/2 at that force).
+    force = _contact_force(params, cfg, length, gap)
+    return force / (force + 0.01 * params.m_c * params.g / k)
+
+
+def _contact_length(params, cfg, length):
+    """Width delta [m] of the smooth contact, ``(k,)``: temperature x static element stretch."""
+    T_ref = params.m_c * params.g / params.n_ropes
+    return cfg.temperature * T_ref * (length / cfg.n_elements) / params.Qa
+
+
+def _contact_force(params, cfg, length, gap):
+    """Smooth tension-only contact law lambda(gap) = (m_c g / k) exp(-gap / delta) [N], ``(k,)``.
+
+    Equal to the static load at gap = 0 (so the static state is an equilibrium of it), -> 0
+    when the rope end hangs free (gap >> delta), rigid as delta -> 0.
+    """
+    T_ref = params.m_c * params.g / params.n_ropes
+    return T_ref * jnp.exp(jnp.minimum(-gap / _contact_length(params, cfg, length), 50.0))
+
+
+def _smooth_step(params, cfg, layout, G, fr, Qp, Vp):
+    """Newmark step with the smooth contact law, by Newton iterations on the rope-end gaps.
+
+    Each iteration linearises lambda(g) about the current gaps g_j: the attachment row reads
+    lambda + kappa G A = lambda_j (1 + (g_j - g_p) / delta), kappa = lambda_j beta dt^2 / delta,
+    written as a blended row with weight kappa / (1 + kappa) (0 when the rope is slack).
+    """
+    k, dt, beta = layout.k, cfg.dt, cfg.beta
+    att = slice(2 * k, 3 * k)
+    delta = _contact_length(params, cfg, fr.length)
+    g_p = (G @ Qp)[att]
+    one = jnp.ones(k)
+
+    def newton(g_j, _):
+        kappa = _contact_force(params, cfg, fr.length, g_j) * beta * dt**2 / delta
+        w = jnp.concatenate([one, one, kappa / (1 + kappa), one])
+        target = fr.b.at[att].set(g_j + delta)
+        A, lam = step_acceleration(fr.system, G, target, w, jnp.ones(4 * k), Qp, Vp, dt, beta, cfg.gamma)
+        return g_p + beta * dt**2 * (G @ A)[att], (A, lam)
+
+    _, (A, lam) = jax.lax.scan(newton, g_p, None, length=cfg.contact_iterations)
+    return A[-1], lam[-1]
+
+
+def _consistent(params, cfg, layout, G, fr, Q, V, mask):
+    """Consistent accelerations at (Q, V); the smooth contact enters as a known force."""
+    w = cons.row_weights(mask)
+    system = fr.system
+    if cfg.slack == "smooth":
+        k = layout.k
+        force = _contact_force(params, cfg, fr.length, _gaps(G, Q, k))
+        system = system._replace(F=system.F + G[2 * k:3 * k].T @ force)
+        w = cons.row_weights(jnp.zeros_like(mask))
+    return consistent_acceleration(system, G, fr.b, fr.ddb, w, fr.comp, Q, V, cfg.dt, cfg.beta)
 
 
 def _step(params, profile, dev, cfg, layout, G, state: State) -> State:
@@ -186,9 +241,12 @@ def _step(params, profile, dev, cfg, layout, G, state: State) -> State:
     dt, beta, gamma = cfg.dt, cfg.beta, cfg.gamma
     t1 = (state.i + 1) * dt
     fr = _frame(params, profile, dev, cfg, t1, -1)  # left limit: a(t) over this step
-    w = cons.row_weights(state.mask)
     Qp, Vp = predict(state.Q, state.V, state.A, dt, beta, gamma)
-    A1, lam = step_acceleration(fr.system, G, fr.b, w, fr.comp, Qp, Vp, dt, beta, gamma)
+    if cfg.slack == "smooth":
+        A1, lam = _smooth_step(params, cfg, layout, G, fr, Qp, Vp)
+    else:
+        w = cons.row_weights(state.mask)
+        A1, lam = step_acceleration(fr.system, G, fr.b, w, fr.comp, Qp, Vp, dt, beta, gamma)
     Q1, V1 = correct(Qp, Vp, A1, dt, beta, gamma)
 
     mask = _new_mask(params, cfg, layout, G, Q1, state.mask, fr.length)
@@ -214,7 +272,7 @@ def _step(params, profile, dev, cfg, layout, G, state: State) -> State:
 
     def restart_fn(_):
         fr_r = _frame(params, profile, dev, cfg, t1, +1)
-        return consistent_acceleration(fr_r.system, G, fr_r.b, fr_r.ddb, w1, fr_r.comp, Q1, V1, dt, beta)
+        return _consistent(params, cfg, layout, G, fr_r, Q1, V1, mask)
 
     A1, lam = jax.lax.cond(restart, restart_fn, lambda _: (A1, lam), None)
     return State(state.i + 1, Q1, V1, A1, lam, mask)
@@ -228,7 +286,8 @@ def _record(params, profile, dev, cfg, layout, G, state: State) -> Result:
     e, _, _ = dev.displacement(l, v, a, profile.l0, params.R)
     T_b, M_b = _bottom_loads(params, state.Q, layout, l)
     c = layout.conveyance
-    w = cons.row_weights(state.mask)
+    # Smooth contact rows are compliant by design: only exact rows count.
+    w = cons.row_weights(jnp.zeros_like(state.mask) if cfg.slack == "smooth" else state.mask)
     resid = jnp.max(jnp.where(w > 0.5, jnp.abs(G @ state.Q - cons.rhs(e)), 0.0))
     return Result(t=t, length=l, tension_bottom=T_b, tension_top=-state.lam[:k],
                   torque_top=-state.lam[k:2 * k], torque_bottom=M_b,
@@ -251,7 +310,7 @@ def _initial_state(params, profile, dev, cfg, layout, G) -> State:
     else:
         Q, _ = cons.project(fr.system.M, G, w, jnp.zeros(D), fr.b)
     V, _ = cons.project(fr.system.M, G, w, jnp.zeros(D), fr.db)
-    A, lam = consistent_acceleration(fr.system, G, fr.b, fr.ddb, w, fr.comp, Q, V, cfg.dt, cfg.beta)
+    A, lam = _consistent(params, cfg, layout, G, fr, Q, V, mask)
     return State(jnp.asarray(0, dtype=jnp.int64), Q, V, A, lam, mask)
 
 

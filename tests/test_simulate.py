@@ -111,12 +111,29 @@ def test_non_finite_run_raises_with_time():
         _check_finite(broken)
 
 
-def test_smooth_mask_matches_off_when_tight():
-    # In a tight case the sigmoid mask is 1 - O(exp(-1/temperature)): the compliant link is
-    # effectively rigid and the response equals the always-tight one.
+def test_smooth_contact_converges_to_rigid_when_tight():
+    # In a tight case the smooth contact is a stiff link of compliance delta / T_ref, with
+    # delta proportional to the temperature: the response tends to the always-tight one
+    # linearly in the temperature.
     cfg = jh.SolverConfig(t_end=3.0, record_every=20)
     dev = jh.DriveDeviation.paper(xi=5e-4)
-    smooth = jh.simulate(P, PROFILE, dev, cfg.replace(slack="smooth"))
-    off = jh.simulate(P, PROFILE, dev, cfg.replace(slack="off"))
-    np.testing.assert_allclose(np.asarray(smooth.tension_bottom), np.asarray(off.tension_bottom), rtol=1e-6)
-    assert np.asarray(smooth.mask).min() > 1 - 1e-6
+    off = np.asarray(jh.simulate(P, PROFILE, dev, cfg.replace(slack="off")).tension_bottom)
+    errs = []
+    for temp in (1e-2, 1e-3):
+        sm = jh.simulate(P, PROFILE, dev, cfg.replace(slack="smooth", temperature=temp))
+        errs.append(np.abs(np.asarray(sm.tension_bottom) - off).max())
+        assert np.asarray(sm.mask).min() > 0.98 and not np.asarray(sm.slack).any()
+    assert 7 < errs[0] / errs[1] < 13, errs
+    assert errs[1] < 50.0  # N
+
+
+@pytest.mark.slow
+def test_smooth_contact_follows_hard_switching_through_slack():
+    cfg = jh.SolverConfig(t_end=20.0)
+    dev = jh.DriveDeviation.paper(xi=0.0015)
+    hard = jh.simulate(P, PROFILE, dev, cfg)
+    smooth = jh.simulate(P, PROFILE, dev, cfg.replace(slack="smooth", temperature=1e-3))
+    f_h, f_s = np.asarray(hard.slack).mean(0), np.asarray(smooth.slack).mean(0)
+    assert f_h[1] > 0.2 and abs(f_h[1] - f_s[1]) < 0.01
+    T_h, T_s = np.asarray(hard.tension_bottom), np.asarray(smooth.tension_bottom)
+    assert abs(T_h[:, 0].max() - T_s[:, 0].max()) < 0.01 * T_h[:, 0].max()
