@@ -8,10 +8,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .elements import rope_element_matrices
+from .elements import Integrals, all_integrals, element_matrices, rope_element_matrices
+
 
 
 class Layout(NamedTuple):
@@ -51,12 +53,37 @@ def _element_dofs(n: int) -> np.ndarray:
     return np.concatenate([nodes, nodes + 2 * n + 1], axis=1)
 
 
-class System(NamedTuple):
-    """Dense global matrices at one instant: M, C, K ``(D, D)`` and load F ``(D,)``."""
+class Blocks(NamedTuple):
+    """A block-diagonal global matrix: rope blocks ``(k, 2N, 2N)`` and the conveyance ``(3, 3)``.
 
-    M: jnp.ndarray
-    C: jnp.ndarray
-    K: jnp.ndarray
+    Ropes are coupled to each other and to the conveyance only through the constraints, so
+    the unconstrained matrices never need their (mostly zero) dense form in the time loop.
+    """
+
+    ropes: jnp.ndarray
+    conv: jnp.ndarray
+
+    def dense(self) -> jnp.ndarray:
+        """The ``(D, D)`` dense matrix."""
+        return _block_diag(self.ropes, self.conv)
+
+    def __matmul__(self, x):
+        k, s, _ = self.ropes.shape
+        xr = x[: k * s].reshape(k, s)
+        return jnp.concatenate([jnp.einsum("kab,kb->ka", self.ropes, xr).reshape(-1), self.conv @ x[k * s:]])
+
+
+def combine(*terms):
+    """Linear combination sum_i c_i B_i of ``(c_i, Blocks)`` pairs."""
+    return Blocks(sum(c * b.ropes for c, b in terms), sum(c * b.conv for c, b in terms))
+
+
+class System(NamedTuple):
+    """Global matrices at one instant: M, C, K as ``Blocks`` and the load F ``(D,)``."""
+
+    M: Blocks
+    C: Blocks
+    K: Blocks
     F: jnp.ndarray
 
 
@@ -95,9 +122,78 @@ def conveyance_blocks(params, acceleration):
     return Mc, Cc, Kc, Fc
 
 
-def assemble(params, length, velocity, acceleration, n: int) -> System:
-    """Global M, C, K, F of the unconstrained system at l, v, a (SI units)."""
+def assemble_reference(params, length, velocity, acceleration, n: int) -> System:
+    """Global M, C, K, F at l, v, a by quadrature of every element and FEM scatter.
+
+    The direct route (used by tests as the reference for :func:`assemble`).
+    """
     m, c, k, f = _rope_blocks(params, length, velocity, acceleration, n)
+    return _with_conveyance(params, acceleration, m, c, k, f)
+
+
+def _with_conveyance(params, acceleration, m, c, k, f):
     Mc, Cc, Kc, Fc = conveyance_blocks(params, acceleration)
-    return System(_block_diag(m, Mc), _block_diag(c, Cc), _block_diag(k, Kc),
-                  jnp.concatenate([f.reshape(-1), Fc]))
+    return System(Blocks(m, Mc), Blocks(c, Cc), Blocks(k, Kc), jnp.concatenate([f.reshape(-1), Fc]))
+
+
+# Each integral is a fixed matrix times monomials of (l, v, a) (MODEL.md section 2): N depends
+# on t only through x / l, so dx brings l, N_x 1/l, N_t v/l, N_tt v^2/l^2 and a/l.
+_MONOMIALS = {
+    "A1": ("l",), "A2": ("1",), "A3": ("v",), "A4": ("1/l",), "A5": ("v/l",), "A6": ("v2/l", "a"),
+    "A7": ("v/l",), "A8": ("l",), "A9": ("1",), "A10": ("1",), "A11": ("1",), "A12": ("v/l",),
+    "A13": ("1/l",), "A14": ("1/l",), "A15": ("l",),
+}
+# A sample (l, v, a) at which exactly that monomial of each integral is 1 and the others 0.
+_PROBES = {"l": (1.0, 0.0, 0.0), "1": (1.0, 0.0, 0.0), "1/l": (1.0, 0.0, 0.0), "v": (1.0, 1.0, 0.0),
+           "v/l": (1.0, 1.0, 0.0), "v2/l": (1.0, 1.0, 0.0), "a": (1.0, 0.0, 1.0)}
+
+
+def _monomial(name, l, v, a):
+    return {"l": l, "1": 1.0, "1/l": 1.0 / l, "v": v, "v/l": v / l, "v2/l": v * v / l, "a": a}[name]
+
+
+def _assemble_integral(vals, n):
+    """Scatter per-element integrals ``(n, 3, 3)`` or ``(n, 3)`` into one rope's nodes."""
+    nodes = 2 * np.arange(n)[:, None] + np.arange(3)[None, :]
+    size = 2 * n + 1
+    if vals.ndim == 3:
+        return jnp.zeros((size, size)).at[nodes[:, :, None], nodes[:, None, :]].add(vals)
+    return jnp.zeros((size,)).at[nodes].add(vals)
+
+
+def integral_basis(n: int) -> dict:
+    """Assembled per-rope integrals for each (name, monomial): ``{(name, mono): (N, N) or (N,)}``.
+
+    Computed once by the same Gauss quadrature as :func:`jaxhoist.elements.all_integrals`. The
+    point values A10-A13 are kept for the last element only (delta_j of the Appendix).
+    """
+    last = (jnp.arange(n) == n - 1).astype(jnp.float64)
+    out = {}
+    for mono, (l, v, a) in _PROBES.items():
+        A = all_integrals(l, v, a, n)
+        for name, monos in _MONOMIALS.items():
+            if mono in monos:
+                vals = getattr(A, name)
+                if name in ("A10", "A11", "A12", "A13"):
+                    vals = vals * last.reshape((-1,) + (1,) * (vals.ndim - 1))
+                out[(name, mono)] = _assemble_integral(vals, n)
+    return out
+
+
+def assemble(params, length, velocity, acceleration, n: int, basis: dict | None = None) -> System:
+    """Global M, C, K, F of the unconstrained system at l, v, a (SI units).
+
+    The per-rope integrals are formed by exact scaling of the precomputed ``basis`` (see
+    :func:`integral_basis`) and the Appendix matrices are applied to the assembled integrals:
+    assembly is linear, so this equals element-by-element assembly (tested against
+    :func:`assemble_reference`) at a cost independent of quadrature.
+    """
+    basis = integral_basis(n) if basis is None else basis
+    l, v, a = length, velocity, acceleration
+    ints = {name: sum(_monomial(m, l, v, a) * basis[(name, m)] for m in monos) for name, monos in _MONOMIALS.items()}
+    A = Integrals(**ints)
+    from .params import ROPE_FIELDS
+
+    ropes = {name: getattr(params, name) for name in ROPE_FIELDS}
+    el = jax.vmap(lambda rope: element_matrices(A, 1.0, rope, l, v, a, params.m_c, params.g, params.n_ropes))(ropes)
+    return _with_conveyance(params, a, el.m, el.c, el.k, el.f)

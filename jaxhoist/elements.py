@@ -110,6 +110,10 @@ def _block(uu, uth, thu, thth):
 def element_matrices(A: Integrals, delta, rope, length, velocity, acceleration, m_c, g, k_ropes) -> ElementMatrices:
     """Element matrices of one rope and one element, exactly as MODEL.md section 3.
 
+    Linear in the integrals ``A``: given integrals already assembled over a rope's nodes
+    (``(N, N)``, with the point values at x = l placed at the last node and ``delta = 1``) it
+    returns the assembled rope matrices directly (``jaxhoist.assembly.assemble``).
+
     ``rope`` is a dict of this rope's scalars (rho, J, Qa, Qb, Qc, Qd, zeta_u, zeta_th);
     ``delta`` is 1.0 for the last element and 0.0 otherwise (the paper's kappa).
     """
@@ -136,7 +140,7 @@ def element_matrices(A: Integrals, delta, rope, length, velocity, acceleration, 
     k_sym = 0.5 * (Qb + Qc) * A.A4
     c = _block(c_u, zu * Qb * A2T, zt * Qc * A2T, c_th)
     k = _block(k_u, k_sym + zu * Qb * A.A7, k_sym + zt * Qc * A.A7, k_th)
-    z = jnp.zeros((3, 3))
+    z = jnp.zeros_like(m_u)
     m = _block(m_u, z, z, m_th)
     return ElementMatrices(m, c, k, jnp.concatenate([f_u, f_th]))
 

@@ -34,8 +34,8 @@ def modes(params, length, n_elements: int = 5) -> Modes:
     layout = Layout(params.n_ropes, n_elements)
     sys_ = assemble(params, length, 0.0, 0.0, n_elements)
     Z = _null_space(cons.matrix(params, layout))
-    Mr = Z.T @ sys_.M @ Z
-    Kr = Z.T @ sys_.K @ Z
+    Mr = Z.T @ sys_.M.dense() @ Z
+    Kr = Z.T @ sys_.K.dense() @ Z
     Kr = 0.5 * (Kr + Kr.T)  # exactly symmetric at v = 0; remove round-off asymmetry
     L = jnp.linalg.cholesky(Mr)
     Linv = jax.scipy.linalg.solve_triangular(L, jnp.eye(L.shape[0]), lower=True)

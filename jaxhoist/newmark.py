@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .assembly import combine
 from .constraints import solve_kkt
 
 
@@ -34,7 +35,7 @@ def step_acceleration(system, G, b, weights, comp, Qp, Vp, dt, beta, gamma):
         blended rows:  G (Qp + beta dt^2 A) = b
     """
     M, C, K, F = system
-    Keff = M + gamma * dt * C + beta * dt**2 * K
+    Keff = combine((1.0, M), (gamma * dt, C), (beta * dt**2, K))
     return solve_kkt(Keff, F - C @ Vp - K @ Qp, G, weights, comp, (b - G @ Qp) / (beta * dt**2))
 
 

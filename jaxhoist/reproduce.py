@@ -98,7 +98,7 @@ def mode_character(params, shapes, length, n_elements):
     from .assembly import Layout, assemble
 
     lay = Layout(params.n_ropes, n_elements)
-    M = assemble(params, length, 0.0, 0.0, n_elements).M
+    M = assemble(params, length, 0.0, 0.0, n_elements).M.dense()
     D = lay.size
     groups = np.zeros((3, D))
     for i in range(lay.k):

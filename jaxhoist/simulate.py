@@ -15,7 +15,7 @@ import numpy as np
 
 from . import constraints as cons
 from ._pytree import is_concrete
-from .assembly import Layout, assemble
+from .assembly import Layout, assemble, integral_basis
 from .deviation import DriveDeviation
 from .newmark import compliance, consistent_acceleration, correct, predict, step_acceleration
 from .params import HoistParams
@@ -138,14 +138,22 @@ class _Frame(NamedTuple):
     comp: jnp.ndarray
 
 
-def _frame(params, profile, dev, cfg, t, side):
+class _Ctx(NamedTuple):
+    """Per-run constants: DOF layout (static), constraint matrix G, integral basis."""
+
+    layout: Layout
+    G: jnp.ndarray
+    basis: dict
+
+
+def _frame(params, profile, dev, cfg, ctx, t, side):
     """Everything time-dependent at ``t``: matrices, constraint right-hand sides."""
     l, v, a = profile.kinematics(t, side)
     e, de, dde = dev.displacement(l, v, a, profile.l0, params.R)
     stiff = cons.link_stiffness(params, l, cfg.n_elements)
     comp = jnp.concatenate([jnp.ones(2 * params.n_ropes), compliance(stiff, cfg.dt, cfg.beta),
                             jnp.ones(params.n_ropes)])
-    return _Frame(l, assemble(params, l, v, a, cfg.n_elements), cons.rhs(e), cons.rhs(de),
+    return _Frame(l, assemble(params, l, v, a, cfg.n_elements, ctx.basis), cons.rhs(e), cons.rhs(de),
                   cons.rhs(dde), e, comp)
 
 
@@ -200,7 +208,8 @@ def _contact_force(params, cfg, length, gap):
     return T_ref * jnp.exp(jnp.minimum(-gap / _contact_length(params, cfg, length), 50.0))
 
 
-def _smooth_step(params, cfg, layout, G, fr, Qp, Vp):
+def _smooth_step(params, cfg, ctx, fr, Qp, Vp):
+    layout, G = ctx.layout, ctx.G
     """Newmark step with the smooth contact law, by Newton iterations on the rope-end gaps.
 
     Each iteration linearises lambda(g) about the current gaps g_j: the attachment row reads
@@ -224,7 +233,8 @@ def _smooth_step(params, cfg, layout, G, fr, Qp, Vp):
     return A[-1], lam[-1]
 
 
-def _consistent(params, cfg, layout, G, fr, Q, V, mask):
+def _consistent(params, cfg, ctx, fr, Q, V, mask):
+    layout, G = ctx.layout, ctx.G
     """Consistent accelerations at (Q, V); the smooth contact enters as a known force."""
     w = cons.row_weights(mask)
     system = fr.system
@@ -236,14 +246,15 @@ def _consistent(params, cfg, layout, G, fr, Q, V, mask):
     return consistent_acceleration(system, G, fr.b, fr.ddb, w, fr.comp, Q, V, cfg.dt, cfg.beta)
 
 
-def _step(params, profile, dev, cfg, layout, G, state: State) -> State:
+def _step(params, profile, dev, cfg, ctx, state: State) -> State:
+    layout, G = ctx.layout, ctx.G
     """One constrained Newmark step t_n -> t_{n+1}, mask update, impact and restarts."""
     dt, beta, gamma = cfg.dt, cfg.beta, cfg.gamma
     t1 = (state.i + 1) * dt
-    fr = _frame(params, profile, dev, cfg, t1, -1)  # left limit: a(t) over this step
+    fr = _frame(params, profile, dev, cfg, ctx, t1, -1)  # left limit: a(t) over this step
     Qp, Vp = predict(state.Q, state.V, state.A, dt, beta, gamma)
     if cfg.slack == "smooth":
-        A1, lam = _smooth_step(params, cfg, layout, G, fr, Qp, Vp)
+        A1, lam = _smooth_step(params, cfg, ctx, fr, Qp, Vp)
     else:
         w = cons.row_weights(state.mask)
         A1, lam = step_acceleration(fr.system, G, fr.b, w, fr.comp, Qp, Vp, dt, beta, gamma)
@@ -271,14 +282,15 @@ def _step(params, profile, dev, cfg, layout, G, state: State) -> State:
     restart = changed | (a_left != a_right)
 
     def restart_fn(_):
-        fr_r = _frame(params, profile, dev, cfg, t1, +1)
-        return _consistent(params, cfg, layout, G, fr_r, Q1, V1, mask)
+        fr_r = _frame(params, profile, dev, cfg, ctx, t1, +1)
+        return _consistent(params, cfg, ctx, fr_r, Q1, V1, mask)
 
     A1, lam = jax.lax.cond(restart, restart_fn, lambda _: (A1, lam), None)
     return State(state.i + 1, Q1, V1, A1, lam, mask)
 
 
-def _record(params, profile, dev, cfg, layout, G, state: State) -> Result:
+def _record(params, profile, dev, cfg, ctx, state: State) -> Result:
+    layout, G = ctx.layout, ctx.G
     """Outputs of one state (no extra solves: reactions come from the stored multipliers)."""
     k = layout.k
     t = state.i * cfg.dt
@@ -295,48 +307,50 @@ def _record(params, profile, dev, cfg, layout, G, state: State) -> Result:
                   slack=state.mask < 0.5, mask=state.mask, deviation=e, constraint_residual=resid)
 
 
-def _initial_state(params, profile, dev, cfg, layout, G) -> State:
+def _initial_state(params, profile, dev, cfg, ctx) -> State:
+    layout, G = ctx.layout, ctx.G
     """Static equilibrium (or Q = 0) at t = 0, then consistent accelerations at t = 0+."""
     k = params.n_ropes
     mask = jnp.ones((k,))
     w = cons.row_weights(mask)
-    fr = _frame(params, profile, dev, cfg, 0.0, +1)
+    fr = _frame(params, profile, dev, cfg, ctx, 0.0, +1)
     D = layout.size
     if cfg.initial == "static":
         # K(l0, v = 0, a = 0) Q = F(...) + G^T lambda with all constraints exact.
         l0, _, _ = profile.kinematics(0.0)
-        st = assemble(params, l0, 0.0, 0.0, cfg.n_elements)
+        st = assemble(params, l0, 0.0, 0.0, cfg.n_elements, ctx.basis)
         Q, _ = cons.solve_kkt(st.K, st.F, G, w, jnp.ones(4 * k), fr.b)
     else:
         Q, _ = cons.project(fr.system.M, G, w, jnp.zeros(D), fr.b)
     V, _ = cons.project(fr.system.M, G, w, jnp.zeros(D), fr.db)
-    A, lam = _consistent(params, cfg, layout, G, fr, Q, V, mask)
+    A, lam = _consistent(params, cfg, ctx, fr, Q, V, mask)
     return State(jnp.asarray(0, dtype=jnp.int64), Q, V, A, lam, mask)
 
 
 def _prepare(params, dev, cfg):
     layout = Layout(params.n_ropes, cfg.n_elements)
-    return layout, cons.matrix(params, layout), dev.for_ropes(params.n_ropes)
+    ctx = _Ctx(layout, cons.matrix(params, layout), integral_basis(cfg.n_elements))
+    return ctx, dev.for_ropes(params.n_ropes)
 
 
 def _start_impl(params, profile, dev, cfg):
-    layout, G, dev = _prepare(params, dev, cfg)
-    state = _initial_state(params, profile, dev, cfg, layout, G)
-    return state, _record(params, profile, dev, cfg, layout, G, state)
+    ctx, dev = _prepare(params, dev, cfg)
+    state = _initial_state(params, profile, dev, cfg, ctx)
+    return state, _record(params, profile, dev, cfg, ctx, state)
 
 
 _start = jax.jit(_start_impl, static_argnames=("cfg",))
 
 
 def _advance_impl(params, profile, dev, cfg, state, n_records):
-    layout, G, dev = _prepare(params, dev, cfg)
+    ctx, dev = _prepare(params, dev, cfg)
 
     def inner(s, _):
-        return _step(params, profile, dev, cfg, layout, G, s), None
+        return _step(params, profile, dev, cfg, ctx, s), None
 
     def outer(s, _):
         s, _ = jax.lax.scan(inner, s, None, length=cfg.record_every)
-        return s, _record(params, profile, dev, cfg, layout, G, s)
+        return s, _record(params, profile, dev, cfg, ctx, s)
 
     return jax.lax.scan(outer, state, None, length=n_records)
 

@@ -1,0 +1,33 @@
+"""Global assembly: the scaled-basis route equals element-by-element quadrature and scatter."""
+import numpy as np
+import pytest
+
+import jaxhoist as jh
+from jaxhoist.assembly import Layout, assemble, assemble_reference
+
+
+@pytest.mark.parametrize("k,n", [(1, 1), (2, 5), (3, 8)])
+def test_scaled_basis_equals_reference_assembly(k, n):
+    p = jh.HoistParams.paper(n_ropes=k)
+    rng = np.random.default_rng(k * 10 + n)
+    for _ in range(3):
+        l, v, a = rng.uniform(30, 1600), rng.uniform(-20, 20), rng.uniform(-2, 2)
+        fast, ref = assemble(p, l, v, a, n), assemble_reference(p, l, v, a, n)
+        for name in "MCK":
+            A, B = np.asarray(getattr(fast, name).dense()), np.asarray(getattr(ref, name).dense())
+            assert np.abs(A - B).max() <= 1e-14 * np.abs(B).max(), name
+        np.testing.assert_allclose(np.asarray(fast.F), np.asarray(ref.F), rtol=0, atol=1e-14 * float(np.abs(ref.F).max()))
+
+
+def test_block_structure_and_layout():
+    p = jh.HoistParams.paper()
+    lay = Layout(2, 3)
+    s = assemble(p, 400.0, 5.0, 0.0, 3)
+    M = np.asarray(s.M.dense())
+    assert M.shape == (lay.size, lay.size)
+    # Ropes are not coupled to each other or to the conveyance in M, C, K (only via constraints).
+    assert np.all(M[: lay.per_rope, lay.per_rope: 2 * lay.per_rope] == 0)
+    # Total rope mass: 1^T M_uu 1 = rho l for each rope.
+    ones = np.zeros(lay.size)
+    ones[lay.u(0, np.arange(lay.nodes))] = 1.0
+    np.testing.assert_allclose(ones @ M @ ones, 11.5 * 400.0, rtol=1e-13)
