@@ -7,11 +7,13 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
+from . import design, metrics  # noqa: E402
 from .deviation import DriveDeviation  # noqa: E402
 from .frequencies import modes, natural_frequencies  # noqa: E402
 from .motion import ConstantLength, TrapezoidalProfile  # noqa: E402
 from .params import HoistParams  # noqa: E402
 from .simulate import Result, SolverConfig, simulate  # noqa: E402
+from .sweep import sweep  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -24,5 +26,8 @@ __all__ = [
     "TrapezoidalProfile",
     "modes",
     "natural_frequencies",
+    "design",
+    "metrics",
     "simulate",
+    "sweep",
 ]

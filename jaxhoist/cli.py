@@ -26,6 +26,21 @@ def _float_list(text):
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
+def _grid(text):
+    """start:stop:count -> numpy grid (count >= 1); a single number is a one-point grid."""
+    parts = text.split(":")
+    try:
+        if len(parts) == 1:
+            return np.array([float(parts[0])])
+        if len(parts) == 3:
+            a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
+            if n >= 1:
+                return np.linspace(a, b, n)
+    except ValueError:
+        pass
+    raise argparse.ArgumentTypeError(f"expected start:stop:count (count >= 1 integer) or a number, got {text!r}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxhoist", description="Simulate parallel multi-rope hoists (Cao et al. 2017).")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
@@ -53,6 +68,32 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1e-3)")
     r.add_argument("--overwrite", action="store_true", help="replace existing output files")
     r.add_argument("--quiet", action="store_true", help="no progress line")
+
+    w = sub.add_parser("sweep", help="batch sweep over drum deviations, metrics per point")
+    w.add_argument("--xi", type=_grid, default=None, help="radius-error grid start:stop:count (rope 2)")
+    w.add_argument("--kappa-s", type=_grid, default=None, help="out-of-roundness grid start:stop:count")
+    w.add_argument("--n-elements", type=int, default=5, help="elements per rope (default 5)")
+    w.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1e-3)")
+    w.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: whole descent)")
+    w.add_argument("--slack", choices=("hard", "smooth", "off"), default="hard", help="slack model (default hard)")
+    w.add_argument("--chunk-size", type=int, default=64, help="designs per compiled batch (default 64)")
+    w.add_argument("--out", required=True, help="output .npz file")
+    w.add_argument("--plot", default=None, help="also plot each metric against the swept parameter (PNG)")
+    w.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    w.add_argument("--quiet", action="store_true", help="no progress line")
+
+    tl = sub.add_parser("tolerance", help="drum tolerance design for a tension-imbalance limit")
+    tl.add_argument("--limit", type=float, default=0.10, help="allowed peak imbalance (default 0.10 = 10%%)")
+    tl.add_argument("--samples", type=int, default=64, help="drum samples in the design (default 64)")
+    tl.add_argument("--verify", type=int, default=16, help="fresh drums re-simulated to verify (default 16)")
+    tl.add_argument("--c-xi", type=float, default=1.0, help="cost weight of the radius tolerance (default 1)")
+    tl.add_argument("--c-kappa", type=float, default=1.0, help="cost weight of the roundness tolerance (default 1)")
+    tl.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: whole descent)")
+    tl.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1e-3)")
+    tl.add_argument("--out", required=True, help="output .json file")
+    tl.add_argument("--plot", default=None, help="also plot the design (PNG)")
+    tl.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    tl.add_argument("--quiet", action="store_true", help="no progress line")
 
     f = sub.add_parser("frequencies", help="natural frequencies of the frozen system")
     f.add_argument("--lengths", type=_float_list, default=[30.0, 500.0, 1566.0], help="rope lengths [m], comma-separated")
@@ -171,6 +212,107 @@ def _cmd_reproduce(args):
     print(f"wrote {len(REPRODUCE_FILES)} files to {out}/")
 
 
+SWEEP_METRICS = ("tension_imbalance", "min_tension_ratio", "slack_fraction", "peak_tension")
+
+
+def _cmd_sweep(args):
+    import jax
+    import jax.numpy as jnp
+
+    import jaxhoist as jh
+    from . import metrics
+    from .io import check_writable, save_npz
+
+    check_writable(args.out, args.overwrite)
+    if args.plot:
+        check_writable(args.plot, args.overwrite)
+    grids = {name: g for name, g in (("xi", args.xi), ("kappa_s", args.kappa_s)) if g is not None}
+    if not grids:
+        raise ValueError("give at least one grid: --xi start:stop:count and/or --kappa-s start:stop:count")
+    mesh = np.meshgrid(*grids.values(), indexing="ij")
+    points = {name: m.ravel() for name, m in zip(grids, mesh)}
+    B = mesh[0].size
+    xi = jnp.asarray(points.get("xi", np.full(B, 0.001)))
+    ks = jnp.asarray(points.get("kappa_s", np.full(B, 0.001)))
+    devs = jax.vmap(lambda x, kk: jh.DriveDeviation.paper(xi=x, kappa_s=kk))(xi, ks)
+    if args.dt <= 0:
+        raise ValueError(f"--dt = {args.dt:g} s must be > 0")
+    cfg = jh.SolverConfig(n_elements=args.n_elements, dt=args.dt, t_end=args.t_end,
+                          record_every=_record_every(0.01, args.dt), slack=args.slack)
+    res = jh.sweep(jh.HoistParams.paper(), jh.TrapezoidalProfile(), devs, cfg, chunk_size=args.chunk_size,
+                   progress=not args.quiet)
+    values = {m: np.asarray(getattr(metrics, m)(res)) for m in SWEEP_METRICS}
+    arrays = {**{k: np.asarray(v) for k, v in points.items()}, **values,
+              "grid_shape": np.asarray(mesh[0].shape)}
+    meta = {"grids": {k: v.tolist() for k, v in grids.items()}, "config": cfg.__dict__,
+            "metrics": {"tension_imbalance": "max_t max_i |T_i - mean T| / mean T after 5 s [-]",
+                        "min_tension_ratio": "min T / (m_c g / k) after 5 s [-]",
+                        "slack_fraction": "fraction of samples with a slack rope [-]",
+                        "peak_tension": "max bottom tension after 5 s [N]"}}
+    save_npz(args.out, arrays, meta, overwrite=args.overwrite)
+    if args.plot:
+        from .plots import sweep_figure
+        fig = sweep_figure(points, values, tuple(grids))
+        _save_figure(fig, args.plot)
+    for i in range(min(B, 50)):
+        print("  ".join(f"{k} = {points[k][i]:.4g}" for k in points) + "  "
+              + "  ".join(f"{m} = {values[m][i]:.4g}" for m in SWEEP_METRICS))
+    print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
+
+
+def _save_figure(fig, path):
+    import os
+    from pathlib import Path
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, path)
+
+
+def _cmd_tolerance(args):
+    import json
+    import os
+    from pathlib import Path
+
+    import jaxhoist as jh
+    from . import design
+    from .io import check_writable
+
+    check_writable(args.out, args.overwrite)
+    if args.plot:
+        check_writable(args.plot, args.overwrite)
+    if args.dt <= 0:
+        raise ValueError(f"--dt = {args.dt:g} s must be > 0")
+    cfg = design.DESIGN_CONFIG.replace(dt=args.dt, t_end=args.t_end, record_every=_record_every(0.01, args.dt))
+    single = design.max_tolerable_xi(args.limit, kappa_s=0.0, config=cfg)
+    alloc = design.allocate_tolerances(args.limit, c_xi=args.c_xi, c_kappa=args.c_kappa, samples=args.samples,
+                                       config=cfg, verify=args.verify, progress=not args.quiet)
+    R = float(jh.HoistParams.paper().R)
+    out = {
+        "limit": args.limit,
+        "max_tolerable_xi_round_drums": {"xi": single.xi, "radius_error_mm": None if single.xi is None else 1e3 * single.xi * R,
+                                         "message": single.message},
+        "allocation": {"t_xi": alloc.t_xi, "t_kappa": alloc.t_kappa, "cost": alloc.cost,
+                       "radius_tolerance_mm": 1e3 * alloc.t_xi * R, "roundness_tolerance_mm": 1e3 * alloc.t_kappa * R,
+                       "p95_design_sample": alloc.p95, "samples": args.samples,
+                       "p95_verification_resimulated": alloc.verify_p95, "verification_drums": args.verify,
+                       "superposition_max_abs_error": alloc.verify_max_abs_error, "history": alloc.history},
+        "config": cfg.__dict__,
+    }
+    tmp = Path(args.out).with_name(f".{Path(args.out).name}.tmp")
+    tmp.write_text(json.dumps(out, indent=2))
+    os.replace(tmp, args.out)
+    if args.plot:
+        from .plots import tolerance_figure
+        _save_figure(tolerance_figure(alloc, R), args.plot)
+    print(single.message)
+    print(f"joint tolerances for P95 imbalance <= {100 * args.limit:.1f} %: radius +-{1e3 * alloc.t_xi * R:.3f} mm "
+          f"(xi {alloc.t_xi:.3g}), out-of-roundness {1e3 * alloc.t_kappa * R:.3f} mm (kappa_s {alloc.t_kappa:.3g}); "
+          f"P95 design {100 * alloc.p95:.2f} %, re-simulated {100 * (alloc.verify_p95 or float('nan')):.2f} %")
+    print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
+
+
 def jax_tree_index(tree, i):
     import jax
 
@@ -181,7 +323,8 @@ def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-        {"simulate": _cmd_simulate, "frequencies": _cmd_frequencies, "reproduce": _cmd_reproduce}[args.command](args)
+        {"simulate": _cmd_simulate, "frequencies": _cmd_frequencies, "reproduce": _cmd_reproduce,
+         "sweep": _cmd_sweep, "tolerance": _cmd_tolerance}[args.command](args)
     except _UsageError as exc:
         print(f"jaxhoist: error: {exc}", file=sys.stderr)
         return 2

@@ -15,7 +15,8 @@ class DriveDeviation:
 
     kappa_s [-] out-of-roundness amplitude relative to R, lobes n_i [-] (integers >= 0),
     alpha [rad] phase, xi [-] radius-error coefficient. Each is a scalar (all ropes) or a
-    ``(k,)`` array; they are broadcast against the number of ropes at simulation time.
+    ``(k,)`` array; they are broadcast against the number of ropes at simulation time. A
+    leading batch axis ``(B, k)`` describes B designs for :func:`jaxhoist.sweep`.
     """
 
     kappa_s: jnp.ndarray = 0.0
@@ -26,8 +27,9 @@ class DriveDeviation:
     def __post_init__(self):
         for name in ("kappa_s", "lobes", "alpha", "xi"):
             value = as_float(getattr(self, name), name)
-            if value.ndim > 1:
-                raise ValueError(f"{name} has shape {tuple(value.shape)}; it must be a scalar or one value per rope")
+            if value.ndim > 2:
+                raise ValueError(f"{name} has shape {tuple(value.shape)}; it must be a scalar, one value per rope "
+                                 "(k,), or (B, k) with a leading batch axis for jaxhoist.sweep")
             set_field(self, name, value)
         check("kappa_s", self.kappa_s, ">= 0", lambda x: x >= 0)
         check("lobes", self.lobes, "integers >= 0", lambda x: (x >= 0) & (x == np.round(x)))

@@ -89,3 +89,39 @@ def frequency_figure(track, excitation_hz, reson):
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def sweep_figure(points, values, swept):
+    """Each metric against the (first) swept parameter; one line per value of a second one."""
+    names = list(values)
+    fig, axes = plt.subplots(len(names), 1, figsize=(7, 2.3 * len(names)), sharex=True)
+    x = np.asarray(points[swept[0]])
+    other = np.asarray(points[swept[1]]) if len(swept) > 1 else np.zeros_like(x)
+    for ax, name in zip(np.atleast_1d(axes), names):
+        for val in np.unique(other):
+            sel = other == val
+            label = f"{swept[1]} = {val:g}" if len(swept) > 1 else None
+            ax.plot(x[sel], np.asarray(values[name])[sel], "o-", ms=3, label=label)
+        ax.set_ylabel(name.replace("_", " "))
+        ax.grid(alpha=0.3)
+        if len(swept) > 1:
+            ax.legend(fontsize=7)
+    np.atleast_1d(axes)[-1].set_xlabel(swept[0])
+    fig.tight_layout()
+    return fig
+
+
+def tolerance_figure(alloc, R):
+    """The allocation's optimisation history (cost and P95 imbalance against step)."""
+    h = np.asarray(alloc.history)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    a1.plot(h[:, 0], h[:, 1], "k.-")
+    a1.set_ylabel("cost c_xi/t_xi + c_kappa/t_kappa")
+    a2.plot(h[:, 0], 100 * h[:, 2], "b.-", label="P95 imbalance (design sample)")
+    a2.axhline(100 * alloc.limit, color="r", ls="--", label="limit")
+    a2.set_ylabel("imbalance [%]")
+    a2.set_xlabel("optimiser step")
+    a2.legend(fontsize=8)
+    fig.suptitle(f"radius +-{1e3 * alloc.t_xi * R:.3f} mm, out-of-roundness {1e3 * alloc.t_kappa * R:.3f} mm")
+    fig.tight_layout()
+    return fig

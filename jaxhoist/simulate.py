@@ -6,7 +6,6 @@ import math
 import sys
 import time
 import warnings
-from functools import partial
 from typing import NamedTuple, Optional
 
 import jax
@@ -342,27 +341,51 @@ def _start_impl(params, profile, dev, cfg):
 _start = jax.jit(_start_impl, static_argnames=("cfg",))
 
 
+def _segment_length(n: int) -> int:
+    """The divisor of ``n`` closest to sqrt(n) (records per checkpointed segment)."""
+    divisors = [d for d in range(1, int(math.isqrt(n)) + 1) if n % d == 0] or [1]
+    return divisors[-1]
+
+
 def _advance_impl(params, profile, dev, cfg, state, n_records):
+    """Advance ``n_records`` recording intervals; returns the final state and the records.
+
+    Nested, checkpointed scans: segments of ~sqrt(n_records) records, each record being
+    ``record_every`` steps. Forward runs are unaffected; reverse-mode differentiation stores
+    only the states at segment and record boundaries and recomputes the steps in between,
+    so its memory grows like sqrt(number of records) instead of the number of steps.
+    """
     ctx, dev = _prepare(params, dev, cfg)
 
-    def inner(s, _):
-        return _step(params, profile, dev, cfg, ctx, s), None
+    @jax.checkpoint
+    def steps(s):
+        return jax.lax.scan(lambda c, _: (_step(params, profile, dev, cfg, ctx, c), None), s, None,
+                            length=cfg.record_every)[0]
 
-    def outer(s, _):
-        s, _ = jax.lax.scan(inner, s, None, length=cfg.record_every)
+    def one_record(s, _):
+        s = steps(s)
         return s, _record(params, profile, dev, cfg, ctx, s)
 
-    return jax.lax.scan(outer, state, None, length=n_records)
+    seg = _segment_length(n_records)
+
+    @jax.checkpoint
+    def segment(s, _):
+        return jax.lax.scan(one_record, s, None, length=seg)
+
+    state, recs = jax.lax.scan(segment, state, None, length=n_records // seg)
+    return state, jax.tree_util.tree_map(lambda x: x.reshape((n_records,) + x.shape[2:]), recs)
 
 
 _advance = jax.jit(_advance_impl, static_argnames=("cfg", "n_records"))
 
 
-@partial(jax.jit, static_argnames=("cfg", "n_records"))
-def _run(params, profile, dev, cfg, n_records):
+def _run_impl(params, profile, dev, cfg, n_records):
     state, rec0 = _start_impl(params, profile, dev, cfg)
     _, recs = _advance_impl(params, profile, dev, cfg, state, n_records)
     return _concat(rec0, recs)
+
+
+_run = jax.jit(_run_impl, static_argnames=("cfg", "n_records"))
 
 
 def _concat(rec0, recs):

@@ -1,0 +1,263 @@
+"""Drum tolerance design: the largest tolerable radius error, and joint tolerance allocation.
+
+Both use gradients of the simulation. ``max_tolerable_xi`` runs a safeguarded Newton
+iteration on the smooth tension-imbalance metric with exact derivatives by forward-mode
+differentiation (``jax.jvp``) through the whole descent. ``allocate_tolerances`` exploits
+that with tight ropes the model is *linear* in the drive deviation: e_i(t) is linear in
+(xi_i, kappa_i cos alpha_i, kappa_i sin alpha_i), so the tension history of any drum sample is
+an exact superposition of 3k + 1 simulated basis responses; the sampled 95th percentile is
+then optimised with optax and verified by re-simulating a fresh sample.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import metrics
+from .deviation import DriveDeviation
+from .motion import TrapezoidalProfile
+from .params import HoistParams
+from .simulate import SolverConfig, simulate
+from .sweep import sweep
+
+#: Default solver settings for design: paper discretisation, ropes tight ("off"), records every 10 ms.
+DESIGN_CONFIG = SolverConfig(n_elements=5, dt=1e-3, record_every=10, slack="off")
+
+
+class XiTolerance(NamedTuple):
+    """Result of :func:`max_tolerable_xi`.
+
+    xi: largest radius-error coefficient of rope 2 [-] (None when even xi = 0 violates the
+    limit); feasible: whether the limit can be met; imbalance_at_zero [-]; iterations;
+    history: list of (xi, smooth imbalance) evaluated; message: a sentence for people.
+    """
+
+    xi: Optional[float]
+    feasible: bool
+    imbalance_at_zero: float
+    iterations: int
+    history: list
+    message: str
+
+
+def _deviation(xi, kappa_s, k):
+    xis = jnp.zeros((k,)).at[1 if k > 1 else 0].set(xi)
+    return DriveDeviation(kappa_s=kappa_s, lobes=jnp.arange(1, k + 1, dtype=jnp.float64), alpha=0.0, xi=xis)
+
+
+def max_tolerable_xi(limit: float = 0.10, kappa_s: float = 0.0, params: HoistParams | None = None,
+                     profile=None, config: SolverConfig = DESIGN_CONFIG, settle: float = metrics.SETTLE,
+                     xi_max: float = 0.01, rtol: float = 1e-4, max_iter: int = 30) -> XiTolerance:
+    """Largest xi (rope 2) whose peak tension imbalance stays within ``limit`` [-].
+
+    Safeguarded Newton on f(xi) = smooth imbalance(xi) - limit: Newton steps from exact
+    derivatives (``jax.jvp`` through the simulation), kept inside a bracket [lo, hi] with
+    f(lo) <= 0 < f(hi) and replaced by bisection when they leave it. Stops when the bracket
+    or the step is below ``rtol`` relative, or |f| < rtol * limit.
+    """
+    if not (isinstance(limit, (int, float)) and 0 < limit < 1):
+        raise ValueError(f"limit = {limit!r} must be a fraction in (0, 1), e.g. 0.10 for 10 %")
+    params = HoistParams.paper() if params is None else params
+    profile = TrapezoidalProfile() if profile is None else profile
+    k = params.n_ropes
+
+    def f(xi):
+        res = simulate(params, profile, _deviation(xi, kappa_s, k), config)
+        return metrics.tension_imbalance(res, smooth=True, settle=settle) - limit
+
+    def value_and_slope(xi):
+        val, slope = jax.jvp(f, (jnp.float64(xi),), (jnp.float64(1.0),))
+        return float(val), float(slope)
+
+    f0, s0 = value_and_slope(0.0)
+    history = [(0.0, f0 + limit)]
+    if f0 > 0:
+        return XiTolerance(None, False, f0 + limit, 1, history,
+                           f"even xi = 0 gives a peak imbalance of {100 * (f0 + limit):.1f} % > {100 * limit:.1f} %: "
+                           "the out-of-roundness alone violates the limit; allocate tolerances jointly "
+                           "(jaxhoist.design.allocate_tolerances)")
+    lo, hi, f_hi = 0.0, None, None
+    xi, fx, sx = 0.0, f0, s0
+    for it in range(1, max_iter + 1):
+        step_ok = sx > 0
+        cand = xi - fx / sx if step_ok else None
+        if hi is None:
+            cand = cand if (cand is not None and 0 < cand <= xi_max) else (2 * xi if xi > 0 else xi_max / 100)
+            cand = min(cand, xi_max)
+        elif cand is None or not (lo < cand < hi):
+            cand = 0.5 * (lo + hi)
+        prev, xi = xi, cand
+        fx, sx = value_and_slope(xi)
+        history.append((xi, fx + limit))
+        if fx <= 0:
+            lo = xi
+        else:
+            hi, f_hi = xi, fx
+        if hi is None and xi >= xi_max and fx <= 0:
+            return XiTolerance(xi_max, True, f0 + limit, it, history,
+                               f"the imbalance stays below {100 * limit:.1f} % up to xi_max = {xi_max:g}")
+        width = (hi - lo) if hi is not None else math.inf
+        if abs(fx) < rtol * limit or width < rtol * max(xi, 1e-12) or abs(xi - prev) < rtol * max(xi, 1e-12):
+            break
+    return XiTolerance(float(xi), True, f0 + limit, it, history,
+                       f"xi <= {xi:.4g} keeps the peak imbalance within {100 * limit:.1f} % "
+                       f"(radius error of {1e3 * xi * float(params.R):.2f} mm on R = {float(params.R):g} m)")
+
+
+class ToleranceAllocation(NamedTuple):
+    """Result of :func:`allocate_tolerances`.
+
+    t_xi [-], t_kappa [-]: tolerances (xi_i ~ U(-t_xi, t_xi), kappa_i ~ U(0, t_kappa));
+    cost: c_xi / t_xi + c_kappa / t_kappa; p95: 95th percentile of the imbalance over the
+    design sample at the optimum [-]; verify_p95: the same over a fresh, re-simulated sample
+    (None if not verified); verify_max_abs_error: largest difference between the superposed
+    and the re-simulated imbalance of the verification drums; history: (step, cost, p95).
+    """
+
+    t_xi: float
+    t_kappa: float
+    cost: float
+    p95: float
+    limit: float
+    verify_p95: Optional[float]
+    verify_max_abs_error: Optional[float]
+    history: list
+
+
+def _basis_deviations(k: int):
+    """The 3k + 1 unit deviations: none, xi_i = 1, kappa_i = 1 at alpha = 0, at alpha = pi/2."""
+    lobes = jnp.arange(1, k + 1, dtype=jnp.float64)
+    eye = jnp.eye(k)
+    zero = jnp.zeros((k,))
+    rows = [(zero, zero, zero)]
+    rows += [(zero, zero, eye[i]) for i in range(k)]
+    rows += [(eye[i], zero, zero) for i in range(k)]
+    rows += [(eye[i], jnp.full((k,), jnp.pi / 2), zero) for i in range(k)]
+    kap, alp, xi = (jnp.stack(c) for c in zip(*rows))
+    return DriveDeviation(kappa_s=kap, lobes=jnp.broadcast_to(lobes, kap.shape), alpha=alp, xi=xi)
+
+
+def basis_responses(params=None, profile=None, config: SolverConfig = DESIGN_CONFIG, progress=False):
+    """Simulate the 3k + 1 basis responses (slack "off": exactly linear). Returns the Result."""
+    params = HoistParams.paper() if params is None else params
+    profile = TrapezoidalProfile() if profile is None else profile
+    return sweep(params, profile, _basis_deviations(params.n_ropes), config.replace(slack="off"), progress=progress)
+
+
+def superpose(basis, xi, kappa, alpha):
+    """Bottom tensions ``(S, steps, k)`` of drum samples from the basis responses (exact, tight).
+
+    ``xi``, ``kappa``, ``alpha``: ``(S, k)``. e_i = kappa_i R sin(p + alpha_i) + xi_i s is linear in
+    (xi_i, kappa_i cos alpha_i, kappa_i sin alpha_i).
+    """
+    T = basis.tension_bottom  # (3k+1, steps, k)
+    k = xi.shape[-1]
+    T0 = T[0]
+    dxi, dc, ds = T[1:k + 1] - T0, T[k + 1:2 * k + 1] - T0, T[2 * k + 1:] - T0
+    coef = (xi, kappa * jnp.cos(alpha), kappa * jnp.sin(alpha))
+    return T0 + sum(jnp.einsum("si,itr->str", c, d) for c, d in zip(coef, (dxi, dc, ds)))
+
+
+class _Tension(NamedTuple):
+    t: jnp.ndarray
+    tension_bottom: jnp.ndarray
+
+
+def _draws(key, samples, k):
+    ku, kv, ka = jax.random.split(key, 3)
+    return (jax.random.uniform(ku, (samples, k), minval=-1.0, maxval=1.0),
+            jax.random.uniform(kv, (samples, k)), jax.random.uniform(ka, (samples, k), maxval=2 * jnp.pi))
+
+
+def sample_p95(basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, q=0.95):
+    """95th percentile of the imbalance over reparameterised drum draws (differentiable)."""
+    u, v, alpha = draws
+    T = superpose(basis, t_xi * u, t_kappa * v, alpha)
+    t = jnp.broadcast_to(basis.t[0], T.shape[:2])
+    imb = metrics.tension_imbalance(_Tension(t, T), smooth=smooth, settle=settle)
+    return jnp.quantile(imb, q), imb
+
+
+def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float = 1.0, samples: int = 64,
+                        params: HoistParams | None = None, profile=None, config: SolverConfig = DESIGN_CONFIG,
+                        seed: int = 0, steps: int = 300, learning_rate: float = 0.05, verify: int = 16,
+                        settle: float = metrics.SETTLE, progress: bool = False) -> ToleranceAllocation:
+    """Tolerances (t_xi, t_kappa) minimising c_xi / t_xi + c_kappa / t_kappa subject to
+    P95(imbalance) <= ``limit`` over ``samples`` fixed reparameterised drums.
+
+    Adam (optax) on log-tolerances with a quadratic penalty whose weight doubles every 50
+    steps, then an exact feasibility scaling (bisection on a common factor) so the constraint
+    holds at the reported optimum. ``verify`` > 0 re-simulates that many fresh drums with the
+    full model (hard slack) and reports their P95 and the superposition error.
+    """
+    if not (isinstance(limit, (int, float)) and 0 < limit < 1):
+        raise ValueError(f"limit = {limit!r} must be a fraction in (0, 1)")
+    for name, val in (("c_xi", c_xi), ("c_kappa", c_kappa)):
+        if not (isinstance(val, (int, float)) and val > 0):
+            raise ValueError(f"{name} = {val!r} must be > 0 (relative cost weight)")
+    if not (isinstance(samples, int) and samples >= 20):
+        raise ValueError(f"samples = {samples!r} must be an integer >= 20 (a 95th percentile needs them)")
+    params = HoistParams.paper() if params is None else params
+    profile = TrapezoidalProfile() if profile is None else profile
+    k = params.n_ropes
+    basis = basis_responses(params, profile, config, progress=progress)
+    draws = _draws(jax.random.PRNGKey(seed), samples, k)
+
+    def p95(log_t):
+        return sample_p95(basis, jnp.exp(log_t[0]), jnp.exp(log_t[1]), draws, settle)[0]
+
+    # Start from tolerances that put each alone at half the limit (linear scaling).
+    g_xi = float(sample_p95(basis, 1e-4, 1e-12, draws, settle)[0]) / 1e-4
+    g_ka = float(sample_p95(basis, 1e-12, 1e-4, draws, settle)[0]) / 1e-4
+    log_t = jnp.log(jnp.array([0.5 * limit / g_xi, 0.5 * limit / g_ka]))
+    cost = lambda lt: c_xi / jnp.exp(lt[0]) + c_kappa / jnp.exp(lt[1])  # noqa: E731
+    cost0 = float(cost(log_t))
+
+    opt = optax.adam(learning_rate)
+    state = opt.init(log_t)
+
+    @jax.jit
+    def update(log_t, state, mu):
+        def loss(lt):
+            viol = jax.nn.relu(p95(lt) / limit - 1.0)
+            return cost(lt) / cost0 + mu * viol**2
+        g = jax.grad(loss)(log_t)
+        upd, state = opt.update(g, state)
+        return optax.apply_updates(log_t, upd), state
+
+    history, mu = [], 10.0
+    for i in range(steps):
+        if i and i % 50 == 0:
+            mu *= 2.0
+        log_t, state = update(log_t, state, mu)
+        if i % 25 == 0 or i == steps - 1:
+            history.append((i, float(cost(log_t)), float(p95(log_t))))
+    # Feasibility: scale both tolerances by a common factor so that P95 = limit (bisection on
+    # the log-factor; P95 is increasing in it).
+    lo, hi = -5.0, 5.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if float(p95(log_t + mid)) <= limit:
+            lo = mid
+        else:
+            hi = mid
+    log_t = log_t + lo
+    t_xi, t_kappa = (float(x) for x in jnp.exp(log_t))
+    p = float(p95(log_t))
+    v_p95 = v_err = None
+    if verify:
+        vd = _draws(jax.random.PRNGKey(seed + 1), verify, k)
+        u, v, a = vd
+        devs = DriveDeviation(kappa_s=t_kappa * v, lobes=jnp.broadcast_to(jnp.arange(1, k + 1, dtype=jnp.float64), v.shape),
+                              alpha=a, xi=t_xi * u)
+        res = sweep(params, profile, devs, config.replace(slack="hard"), progress=progress)
+        imb_sim = np.asarray(metrics.tension_imbalance(res, settle=settle))
+        imb_sup = np.asarray(sample_p95(basis, t_xi, t_kappa, vd, settle, smooth=False)[1])
+        v_p95 = float(np.quantile(imb_sim, 0.95))
+        v_err = float(np.abs(imb_sim - imb_sup).max())
+    return ToleranceAllocation(t_xi, t_kappa, float(cost(log_t)), p, limit, v_p95, v_err, history)

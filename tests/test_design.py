@@ -1,0 +1,64 @@
+"""Tolerance design: Newton on the smooth metric vs a dense sweep + bisection on the hard one."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxhoist as jh
+from jaxhoist import design, metrics
+
+# A 30 s horizon keeps CI fast; the full descent is the default of the API and the CLI.
+CFG = design.DESIGN_CONFIG.replace(t_end=30.0)
+P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
+
+
+def _hard_imbalance(xis):
+    devs = jax.vmap(lambda x: design._deviation(x, 0.0, 2))(jnp.asarray(xis))
+    return np.asarray(metrics.tension_imbalance(jh.sweep(P, PROFILE, devs, CFG.replace(slack="hard"))))
+
+
+@pytest.mark.slow
+def test_max_tolerable_xi_agrees_with_sweep_and_bisection():
+    res = design.max_tolerable_xi(0.10, kappa_s=0.0, config=CFG)
+    assert res.feasible and res.iterations <= 8
+    grid = np.linspace(0.0, 3e-4, 7)
+    imb = _hard_imbalance(grid)
+    assert np.all(np.diff(imb) > 0)
+    j = int(np.argmax(imb > 0.10))
+    lo, hi = grid[j - 1], grid[j]
+    for _ in range(6):  # bisection on the hard metric: bracket 5e-5 / 2^6 < 1e-6 (< 1 % of xi)
+        mid = 0.5 * (lo + hi)
+        if _hard_imbalance([mid])[0] <= 0.10:
+            lo = mid
+        else:
+            hi = mid
+    ref = 0.5 * (lo + hi)
+    assert abs(res.xi - ref) <= 0.01 * ref, (res.xi, ref)
+
+
+def test_infeasible_limit_is_reported():
+    cfg = CFG.replace(t_end=10.0)
+    res = design.max_tolerable_xi(0.005, kappa_s=1e-3, config=cfg)
+    assert not res.feasible and res.xi is None and "xi = 0" in res.message
+    assert res.imbalance_at_zero > 0.005
+
+
+def test_superposition_is_exact_and_allocation_feasible():
+    cfg = CFG.replace(t_end=10.0)
+    alloc = design.allocate_tolerances(0.10, samples=32, config=cfg, steps=100, verify=4)
+    assert alloc.t_xi > 0 and alloc.t_kappa > 0
+    np.testing.assert_allclose(alloc.p95, 0.10, rtol=1e-6)  # active constraint at the optimum
+    assert alloc.verify_max_abs_error < 1e-9  # superposed = re-simulated (tight ropes)
+    # Cost optimality: moving along the constraint (more radius, less roundness or the
+    # reverse) can only cost more.
+    basis = design.basis_responses(P, PROFILE, cfg)
+    draws = design._draws(jax.random.PRNGKey(0), 32, 2)
+    cost = lambda a, b: 1.0 / a + 1.0 / b  # noqa: E731
+    for f in (0.8, 1.25):
+        a = alloc.t_xi * f
+        lo, hi = 1e-8, 1e-2  # the largest t_kappa that stays feasible with t_xi = a
+        for _ in range(50):
+            mid = np.sqrt(lo * hi)
+            p = float(design.sample_p95(basis, a, mid, draws)[0])
+            lo, hi = (mid, hi) if p <= 0.10 else (lo, mid)
+        assert cost(a, lo) >= alloc.cost * (1 - 1e-3)

@@ -1,0 +1,51 @@
+"""Reverse-mode gradients through the checkpointed scan against central finite differences."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxhoist as jh
+from jaxhoist import metrics
+
+P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
+
+
+def _metric(cfg, xi=5e-4, kappa=1e-3, alpha=0.0, m_c=20e3, qa=1.746e8):
+    dev = jh.DriveDeviation(kappa_s=kappa, lobes=jnp.array([1.0, 2.0]), alpha=alpha, xi=jnp.stack([0.0 * xi, xi]))
+    params = P.replace(m_c=m_c, Qa=qa)
+    return metrics.tension_imbalance(jh.simulate(params, PROFILE, dev, cfg), smooth=True, sharpness=1e3)
+
+
+@pytest.mark.parametrize("name,x0,h", [("xi", 5e-4, 1e-7), ("kappa", 1e-3, 1e-7), ("alpha", 0.3, 1e-5),
+                                       ("m_c", 20e3, 1.0), ("qa", 1.746e8, 1e3)])
+def test_grad_matches_central_differences_tight(name, x0, h):
+    cfg = jh.SolverConfig(t_end=4.0, record_every=10, slack="off")
+    f = lambda x: _metric(cfg, **{name: x})  # noqa: E731
+    g = float(jax.grad(f)(x0))
+    fd = (float(f(x0 + h)) - float(f(x0 - h))) / (2 * h)
+    assert abs(g - fd) <= 1e-5 * abs(fd), (g, fd)
+
+
+def test_grad_with_smooth_slack_through_slack_episode():
+    # xi = 0.0015 slackens rope 2 from ~12 s: a 15 s run crosses the slack onset.
+    cfg = jh.SolverConfig(t_end=15.0, record_every=10, slack="smooth", temperature=0.01)
+    f = lambda x: _metric(cfg, xi=x)  # noqa: E731
+    x0 = 1.5e-3
+    r = jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=x0), cfg)
+    assert np.asarray(r.slack).any()
+    g = float(jax.grad(f)(x0))
+    # The stiff contact makes the metric strongly curved in xi: central differences converge
+    # to the AD gradient only as h -> 0 (measured: 4% off at h = 1e-6, 0.2% at 2e-7, 5e-6 at 1e-8).
+    fd = [(float(f(x0 + h)) - float(f(x0 - h))) / (2 * h) for h in (2e-7, 1e-8)]
+    assert abs(g - fd[1]) <= 1e-4 * abs(fd[1]), (g, fd)
+    assert abs(g - fd[1]) < abs(g - fd[0])
+
+
+@pytest.mark.slow
+def test_grad_full_descent():
+    cfg = jh.SolverConfig(record_every=10, slack="off")
+    f = lambda x: _metric(cfg, xi=x)  # noqa: E731
+    x0, h = 1e-4, 1e-7
+    g = float(jax.grad(f)(x0))
+    fd = (float(f(x0 + h)) - float(f(x0 - h))) / (2 * h)
+    assert abs(g - fd) <= 1e-5 * abs(fd), (g, fd)

@@ -1,0 +1,76 @@
+"""Batch sweeps: equal to one-at-a-time runs, chunked, sharded over (fake CPU) devices."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxhoist as jh
+
+P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
+CFG = jh.SolverConfig(t_end=2.0, record_every=20)
+
+
+def test_sweep_equals_single_runs_and_chunks():
+    xs = jnp.array([0.0, 4e-4, 8e-4, 1.2e-3, 1.6e-3])
+    devs = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(xs)
+    res = jh.sweep(P, PROFILE, devs, CFG, chunk_size=2)  # 3 chunks, the last one padded
+    assert res.tension_bottom.shape == (5, 101, 2)
+    for i in (0, 4):
+        one = jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=float(xs[i])), CFG)
+        np.testing.assert_allclose(np.asarray(res.tension_bottom[i]), np.asarray(one.tension_bottom), rtol=1e-12)
+
+
+def test_sweep_over_params_leaf():
+    m = jnp.array([18e3, 22e3])
+    params = P.replace(m_c=20e3)
+    params = jax.tree_util.tree_map(lambda x: x, params)
+    object.__setattr__(params, "m_c", m)  # a batched leaf, as jax.vmap would build it
+    res = jh.sweep(params, PROFILE, jh.DriveDeviation.paper(xi=5e-4), CFG)
+    # Static bottom tension m_c g / k at t = 0 (plus the small eq. 6 offset).
+    np.testing.assert_allclose(np.asarray(res.tension_bottom[:, 0, 0]), np.asarray(m) * 9.81 / 2, rtol=2e-3)
+
+
+def test_sweep_errors():
+    with pytest.raises(ValueError, match="nothing to sweep"):
+        jh.sweep(P, PROFILE, jh.DriveDeviation.paper(), CFG)
+
+
+def test_sharded_sweep_matches_unsharded_on_4_cpu_devices():
+    code = textwrap.dedent("""
+        import os, json
+        import jax, jax.numpy as jnp, numpy as np
+        import jaxhoist as jh
+        assert len(jax.devices()) == 4, jax.devices()
+        xs = jnp.linspace(0.0, 1.5e-3, 6)
+        devs = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(xs)
+        cfg = jh.SolverConfig(t_end=1.0, record_every=50)
+        P, prof = jh.HoistParams.paper(), jh.TrapezoidalProfile()
+        a = jh.sweep(P, prof, devs, cfg, devices=jax.devices())
+        b = jh.sweep(P, prof, devs, cfg)
+        print(json.dumps({"diff": float(np.abs(np.asarray(a.tension_bottom) - np.asarray(b.tension_bottom)).max()),
+                          "shape": list(a.tension_bottom.shape)}))
+    """)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    rep = json.loads(out.stdout.strip().splitlines()[-1])
+    assert rep["shape"] == [6, 21, 2]
+    assert rep["diff"] <= 1e-9  # N: identical up to round-off
+
+
+def test_sweep_cli(tmp_path):
+    from jaxhoist.cli import SWEEP_METRICS, main
+
+    out, png = tmp_path / "s.npz", tmp_path / "s.png"
+    assert main(["sweep", "--xi", "0:0.001:3", "--t-end", "6", "--out", str(out), "--plot", str(png), "--quiet"]) == 0
+    d = np.load(out)
+    for m in SWEEP_METRICS:
+        assert d[m].shape == (3,)
+    assert d["tension_imbalance"][0] < d["tension_imbalance"][2] and png.stat().st_size > 0
+    assert main(["sweep", "--xi", "0:1", "--out", str(tmp_path / "x.npz")]) == 2
