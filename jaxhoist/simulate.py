@@ -396,9 +396,10 @@ def n_records(profile, cfg: SolverConfig) -> int:
     """Number of recorded intervals (samples minus one) for ``profile`` under ``cfg``."""
     t_end = cfg.t_end
     if t_end is None:
-        if not is_concrete(profile.duration):
+        if not is_concrete(profile):
             raise ValueError("SolverConfig.t_end must be given when the profile is traced (under jit/vmap)")
-        t_end = float(profile.duration)
+        with jax.ensure_compile_time_eval():  # concrete leaves: evaluate now, even inside a trace
+            t_end = float(profile.duration)
     steps = t_end / cfg.dt
     n_steps = int(round(steps))
     if abs(steps - n_steps) > 1e-6 * max(1.0, steps):
@@ -419,10 +420,12 @@ def _check_inputs(params, profile, dev, cfg):
     if not hasattr(profile, "kinematics"):
         raise TypeError(f"profile must be a TrapezoidalProfile or ConstantLength, got {type(profile).__name__}")
     dev.for_ropes(params.n_ropes)  # shape errors now, not inside the trace
-    if is_concrete(profile.jump_times):
-        jumps = np.asarray(profile.jump_times) / cfg.dt
+    if is_concrete(profile):
+        with jax.ensure_compile_time_eval():
+            jump_times = np.asarray(profile.jump_times)
+        jumps = jump_times / cfg.dt
         if np.any(np.abs(jumps - np.round(jumps)) > 1e-6):
-            warnings.warn(f"jumps of a(t) at t = {np.asarray(profile.jump_times).round(6).tolist()} s are not on the "
+            warnings.warn(f"jumps of a(t) at t = {jump_times.round(6).tolist()} s are not on the "
                           f"dt = {cfg.dt:g} s grid; the integrator restarts only at grid-aligned jumps, so the "
                           "time error is first order near them", stacklevel=3)
 
