@@ -47,20 +47,25 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
 
     s = sub.add_parser("simulate", help="simulate one descent and write an .npz")
-    s.add_argument("--xi", type=float, default=0.001, help="radius-error coefficient of rope 2 [-] (default 0.001)")
-    s.add_argument("--kappa-s", type=float, default=0.001, help="out-of-roundness kappa_s [-] (default 0.001)")
-    s.add_argument("--n-elements", type=int, default=5, help="elements per rope (default 5)")
-    s.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1e-3)")
+    s.add_argument("--config", default=None, help="case file (TOML, see 'jaxhoist config --paper')")
+    s.add_argument("--from", dest="from_run", default=None, help="repeat the run recorded in an output .npz")
+    s.add_argument("--xi", type=float, default=None, help="radius-error coefficient of rope 2 [-] (paper: 0.001)")
+    s.add_argument("--kappa-s", type=float, default=None, help="out-of-roundness kappa_s [-] (paper: 0.001)")
+    s.add_argument("--n-elements", type=int, default=None, help="elements per rope (default 5)")
+    s.add_argument("--dt", type=float, default=None, help="time step [s] (default 1e-3)")
     s.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: whole descent)")
-    s.add_argument("--record-dt", type=float, default=0.01, help="recording interval [s] (default 0.01)")
-    s.add_argument("--v-max", type=float, default=16.0, help="cruise speed [m/s] (default 16)")
-    s.add_argument("--a-max", type=float, default=1.0, help="acceleration [m/s^2] (default 1)")
-    s.add_argument("--l0", type=float, default=30.0, help="initial rope length [m] (default 30)")
-    s.add_argument("--l-max", type=float, default=1566.0, help="final rope length [m] (default 1566)")
-    s.add_argument("--slack", choices=("hard", "smooth", "off"), default="hard", help="slack model (default hard)")
+    s.add_argument("--record-dt", type=float, default=None, help="recording interval [s] (default 0.01)")
+    s.add_argument("--v-max", type=float, default=None, help="cruise speed [m/s] (default 16)")
+    s.add_argument("--a-max", type=float, default=None, help="acceleration [m/s^2] (default 1)")
+    s.add_argument("--l0", type=float, default=None, help="initial rope length [m] (default 30)")
+    s.add_argument("--l-max", type=float, default=None, help="final rope length [m] (default 1566)")
+    s.add_argument("--slack", choices=("hard", "smooth", "off"), default=None, help="slack model (default hard)")
     s.add_argument("--out", required=True, help="output .npz file")
     s.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     s.add_argument("--quiet", action="store_true", help="no progress line")
+
+    cf = sub.add_parser("config", help="print a case file template")
+    cf.add_argument("--paper", action="store_true", required=True, help="the paper's case (Table 1, xi = 0.001)")
 
     r = sub.add_parser("reproduce", help="the paper's Figures 4-8, cases.npz and summary.json")
     r.add_argument("--out", default="figures", help="output directory (default figures/)")
@@ -112,27 +117,63 @@ def _record_every(record_dt, dt):
     return n
 
 
+def _case_from_args(args) -> dict:
+    """Paper defaults, then --from, then --config, then the explicit options (highest)."""
+    from . import config as case_io
+
+    case = case_io.paper_case()
+    case["solver"]["record_every"] = 10
+    if args.from_run:
+        case = case_io.merge(case, case_io.from_npz(args.from_run))
+    if args.config:
+        case = case_io.merge(case, case_io.load(args.config))
+    over = {"profile": {}, "deviation": {}, "solver": {}}
+    for opt, key in (("l0", "l0"), ("l_max", "l_max"), ("v_max", "v_max"), ("a_max", "a_max")):
+        if getattr(args, opt) is not None:
+            over["profile"][key] = getattr(args, opt)
+    if args.kappa_s is not None:
+        over["deviation"]["kappa_s"] = args.kappa_s
+    if args.xi is not None:
+        k = case["params"].get("n_ropes", 2)
+        xis = [0.0] * k
+        xis[1 if k > 1 else 0] = args.xi
+        over["deviation"]["xi"] = xis
+    for opt in ("n_elements", "dt", "t_end", "slack"):
+        if getattr(args, opt) is not None:
+            over["solver"][opt] = getattr(args, opt)
+    if any(over["profile"]) and case["profile"].get("kind") != "trapezoidal":
+        raise ValueError("--l0/--l-max/--v-max/--a-max apply to a trapezoidal profile only")
+    case = case_io.merge(case, over)
+    dt = case["solver"].get("dt", 1e-3)
+    if not (isinstance(dt, (int, float)) and dt > 0):
+        raise ValueError(f"solver.dt = {dt!r} must be > 0 [s]")
+    if args.record_dt is not None:
+        case["solver"]["record_every"] = _record_every(args.record_dt, dt)
+    return case
+
+
 def _cmd_simulate(args):
     import jaxhoist as jh
+    from . import config as case_io
     from .io import check_writable, save_npz
 
     check_writable(args.out, args.overwrite)
-    params = jh.HoistParams.paper()
-    profile = jh.TrapezoidalProfile(l0=args.l0, l_max=args.l_max, v_max=args.v_max, a_max=args.a_max)
-    dev = jh.DriveDeviation.paper(xi=args.xi, kappa_s=args.kappa_s)
-    if args.dt <= 0:
-        raise ValueError(f"--dt = {args.dt:g} s must be > 0")
-    cfg = jh.SolverConfig(n_elements=args.n_elements, dt=args.dt, t_end=args.t_end,
-                          record_every=_record_every(args.record_dt, args.dt), slack=args.slack)
+    case = _case_from_args(args)
+    params, profile, dev, cfg = case_io.build(case)
     res = jh.simulate(params, profile, dev, cfg, progress=not args.quiet)
-    meta = {"params": params.to_dict(), "profile": profile.to_dict(), "deviation": dev.to_dict(),
-            "config": cfg.__dict__, "jaxhoist": jh.__version__, "units": "SI (m, s, N, N m, rad)"}
+    meta = {"case": case, "jaxhoist": jh.__version__, "units": "SI (m, s, N, N m, rad)"}
     arrays = {k: np.asarray(getattr(res, k)) for k in RESULT_KEYS}
     save_npz(args.out, arrays, meta, overwrite=args.overwrite)
     T = arrays["tension_bottom"]
     print(f"wrote {args.out}: {T.shape[0]} samples, t = 0..{arrays['t'][-1]:.3f} s, "
           f"bottom tension {T.min() / 1e3:.1f}..{T.max() / 1e3:.1f} kN, slack fraction "
           + ", ".join(f"{x:.3f}" for x in arrays["slack"].mean(axis=0)))
+
+
+def _cmd_config(args):
+    from . import config as case_io
+
+    sys.stdout.write(case_io.to_toml(case_io.paper_case()))
 
 
 def _cmd_frequencies(args):
@@ -324,7 +365,7 @@ def main(argv=None) -> int:
     try:
         args = parser.parse_args(argv)
         {"simulate": _cmd_simulate, "frequencies": _cmd_frequencies, "reproduce": _cmd_reproduce,
-         "sweep": _cmd_sweep, "tolerance": _cmd_tolerance}[args.command](args)
+         "sweep": _cmd_sweep, "tolerance": _cmd_tolerance, "config": _cmd_config}[args.command](args)
     except _UsageError as exc:
         print(f"jaxhoist: error: {exc}", file=sys.stderr)
         return 2

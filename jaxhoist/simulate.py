@@ -100,6 +100,8 @@ class Result(NamedTuple):
     slack: ``(steps, k)`` bool, attachment inactive (mask < 1/2). mask: ``(steps, k)``.
     deviation: ``(steps, k)`` [m] upper-end displacement e_i(t).
     constraint_residual: ``(steps,)`` max |G Q - b| over the active rows [m or rad].
+    valid: ``(steps,)`` bool, the state is finite and every tension within the physical bound
+      (1000 x the largest static tension); see ``status`` and ``first_bad_time``.
     """
 
     t: jnp.ndarray
@@ -114,6 +116,19 @@ class Result(NamedTuple):
     mask: jnp.ndarray
     deviation: jnp.ndarray
     constraint_residual: jnp.ndarray
+    valid: jnp.ndarray
+
+    @property
+    def status(self):
+        """0 when every sample is trustworthy, 1 when the run diverged (shape: batch axes)."""
+        return jnp.where(jnp.all(self.valid, axis=-1), 0, 1)
+
+    @property
+    def first_bad_time(self):
+        """Time [s] of the first untrustworthy sample; NaN when the run is valid throughout."""
+        bad = ~self.valid
+        t_bad = jnp.take_along_axis(self.t, jnp.argmax(bad, axis=-1)[..., None], axis=-1)[..., 0]
+        return jnp.where(jnp.any(bad, axis=-1), t_bad, jnp.nan)
 
 
 class State(NamedTuple):
@@ -300,10 +315,14 @@ def _record(params, profile, dev, cfg, ctx, state: State) -> Result:
     # Smooth contact rows are compliant by design: only exact rows count.
     w = cons.row_weights(jnp.zeros_like(state.mask) if cfg.slack == "smooth" else state.mask)
     resid = jnp.max(jnp.where(w > 0.5, jnp.abs(G @ state.Q - cons.rhs(e)), 0.0))
+    finite = jnp.all(jnp.isfinite(jnp.concatenate([state.Q, state.V, state.A, state.lam])))
+    bound = 1e3 * (params.m_c * params.g / k + jnp.max(params.rho) * params.g * l)
+    within = jnp.all(jnp.abs(T_b) < bound) & jnp.all(jnp.abs(state.lam[:k]) < bound)
     return Result(t=t, length=l, tension_bottom=T_b, tension_top=-state.lam[:k],
                   torque_top=-state.lam[k:2 * k], torque_bottom=M_b,
                   conveyance_disp=state.Q[c:c + 3], conveyance_acc=state.A[c:c + 3],
-                  slack=state.mask < 0.5, mask=state.mask, deviation=e, constraint_residual=resid)
+                  slack=state.mask < 0.5, mask=state.mask, deviation=e, constraint_residual=resid,
+                  valid=finite & within)
 
 
 def _initial_state(params, profile, dev, cfg, ctx) -> State:
@@ -437,7 +456,8 @@ def simulate(params: HoistParams, profile, deviation: DriveDeviation, config: So
     Pure and jit/vmap/grad friendly (config is static). With ``progress=True`` (concrete
     inputs only) the run is split into chunks that reuse one compiled function and a
     progress line is printed to stderr. Raises ``FloatingPointError`` when a concrete run
-    produces non-finite values, naming the first bad time.
+    diverges (non-finite state or tensions beyond 1000 x the static load), naming the first
+    bad time; inside ``jit`` it cannot raise, so check ``Result.status`` / ``first_bad_time``.
     """
     _check_inputs(params, profile, deviation, config)
     n_rec = n_records(profile, config)
@@ -471,11 +491,13 @@ def _run_chunked(params, profile, dev, cfg, n_rec, chunks=20):
 
 
 def _check_finite(res: Result):
-    bad = np.zeros(np.shape(res.t), dtype=bool)
+    """Raise ``FloatingPointError`` naming the first untrustworthy time of a concrete result."""
+    bad = ~np.asarray(res.valid)
     for name, value in res._asdict().items():
         arr = np.asarray(value)
         if arr.dtype.kind == "f":
             bad |= ~np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1)
     if bad.any():
         t_bad = float(np.asarray(res.t)[np.argmax(bad)])
-        raise FloatingPointError(f"simulation diverged at t = {t_bad:.6g} s (non-finite state)")
+        raise FloatingPointError(f"simulation diverged at t = {t_bad:.6g} s (non-finite state or tension "
+                                 "beyond 1000 x the static load)")

@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -11,7 +12,7 @@ import numpy as np
 
 from .deviation import DriveDeviation
 from .params import ROPE_FIELDS, HoistParams
-from .simulate import Result, SolverConfig, _check_finite, _check_inputs, _run_impl, n_records
+from .simulate import Result, SolverConfig, _check_inputs, _run_impl, n_records
 
 
 def _batch_axes(params: HoistParams, deviations: DriveDeviation):
@@ -79,6 +80,7 @@ def sweep(params: HoistParams, profile, deviations: DriveDeviation, config: Solv
     over which each chunk's batch axis is sharded (``jax.sharding`` Mesh + NamedSharding); the
     same code runs multi-host after ``jax.distributed.initialize()`` with
     ``devices=jax.devices()``. Results equal one-at-a-time :func:`jaxhoist.simulate` to round-off.
+    A diverged design does not raise: it is flagged in ``Result.status`` (with a warning).
     """
     p_axes, d_axes, B = _batch_axes(params, deviations)
     probe_p = _take(params, p_axes, 0)
@@ -116,6 +118,11 @@ def sweep(params: HoistParams, profile, deviations: DriveDeviation, config: Solv
     if progress:
         sys.stderr.write("\n")
     res = jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.concatenate(xs, axis=0)), *parts)
-    for i in range(B):
-        _check_finite(jax.tree_util.tree_map(lambda x: x[i], res))
+    bad = np.where(np.asarray(res.status) != 0)[0]
+    if bad.size:
+        # One diverged design must not discard the others: flag it (Result.status) and warn.
+        times = np.asarray(res.first_bad_time)[bad]
+        warnings.warn(f"{bad.size} of {B} designs diverged (indices {bad[:10].tolist()}, first at t = "
+                      f"{times[:10].round(3).tolist()} s); see Result.status and Result.first_bad_time",
+                      RuntimeWarning, stacklevel=2)
     return res

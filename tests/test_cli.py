@@ -20,7 +20,7 @@ def test_simulate_writes_documented_file(tmp_path, capsys):
     assert d["t"].shape == (steps,) and d["tension_bottom"].shape == (steps, 2)
     assert d["conveyance_acc"].shape == (steps, 3) and d["slack"].dtype == bool
     meta = json.loads(str(d["meta"]))
-    assert meta["deviation"]["xi"] == [0.0, 0.001] and meta["config"]["dt"] == 1e-3
+    assert meta["case"]["deviation"]["xi"] == [0.0, 0.001] and meta["case"]["solver"]["dt"] == 1e-3
     # e_2(t) = kappa_s R sin(2 (l - l0) / R) + xi (l - l0): check the last sample independently.
     s = d["length"][-1] - 30.0
     np.testing.assert_allclose(d["deviation"][-1, 1], 2.5e-3 * np.sin(2 * s / 2.5) + 1e-3 * s, rtol=1e-12)
