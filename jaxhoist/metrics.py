@@ -16,7 +16,10 @@ SHARPNESS = 1e4
 
 
 def _late(res, settle):
-    return res.t >= settle  # (..., steps)
+    late = res.t >= settle  # (..., steps)
+    if not isinstance(res.t, jax.core.Tracer) and not bool(jnp.all(jnp.any(late, axis=-1))):
+        raise ValueError(f"settle = {settle:g} s leaves no samples: the run ends at t = {float(jnp.max(res.t)):g} s")
+    return late
 
 
 def _smooth_max(x, where, sharpness, axis):

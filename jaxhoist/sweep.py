@@ -1,6 +1,7 @@
 """Batch sweeps: many designs in one jit-compiled, vmapped call, optionally sharded over devices."""
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import time
@@ -70,6 +71,19 @@ def _take(tree, axes, idx):
                                   is_leaf=lambda x: x is None)
 
 
+@functools.lru_cache(maxsize=32)
+def _compiled(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices):
+    """One compiled, vmapped simulation per (config, length, batch layout, devices): reused
+    across chunks and across calls (no re-tracing)."""
+    p_axes = jax.tree_util.tree_unflatten(p_tree, p_leaves)
+    d_axes = jax.tree_util.tree_unflatten(d_tree, d_leaves)
+    run = jax.vmap(lambda p, prof, d: _run_impl(p, prof, d, config, n_rec), in_axes=(p_axes, None, d_axes))
+    if devices:
+        mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+        return jax.jit(run, out_shardings=jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
+    return jax.jit(run)
+
+
 def sweep(params: HoistParams, profile, deviations: DriveDeviation, config: SolverConfig = SolverConfig(),
           devices=None, chunk_size: int = 64, progress: bool = False) -> Result:
     """Simulate a batch of designs: returns a ``Result`` with a leading batch axis ``(B, ...)``.
@@ -92,7 +106,10 @@ def sweep(params: HoistParams, profile, deviations: DriveDeviation, config: Solv
     n_dev = len(devices) if devices else 1
     chunk = min(chunk_size, B)
     chunk = int(math.ceil(chunk / n_dev) * n_dev)  # a multiple of the device count
-    run = jax.vmap(lambda p, d: _run_impl(p, profile, d, config, n_rec), in_axes=(p_axes, d_axes))
+    is_none = lambda x: x is None  # noqa: E731
+    pl, pt = jax.tree_util.tree_flatten(p_axes, is_leaf=is_none)
+    dl, dt_ = jax.tree_util.tree_flatten(d_axes, is_leaf=is_none)
+    fn = _compiled(config, n_rec, pt, tuple(pl), dt_, tuple(dl), tuple(devices) if devices else None)
     if devices:
         mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
         batched = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
@@ -100,15 +117,13 @@ def sweep(params: HoistParams, profile, deviations: DriveDeviation, config: Solv
         shard = lambda tree, axes: jax.tree_util.tree_map(  # noqa: E731
             lambda x, a: jax.device_put(x, replicated if a is None else batched), tree, axes,
             is_leaf=lambda x: x is None)
-        fn = jax.jit(run, out_shardings=batched)
     else:
         shard = lambda tree, axes: tree  # noqa: E731
-        fn = jax.jit(run)
     parts, t0 = [], time.perf_counter()
     for start in range(0, B, chunk):
         idx = np.arange(start, start + chunk)
         idx = np.minimum(idx, B - 1)  # pad the last chunk by repeating the last design
-        out = fn(shard(_take(params, p_axes, idx), p_axes), shard(_take(deviations, d_axes, idx), d_axes))
+        out = fn(shard(_take(params, p_axes, idx), p_axes), profile, shard(_take(deviations, d_axes, idx), d_axes))
         out = jax.tree_util.tree_map(lambda x: np.asarray(x)[: min(chunk, B - start)], out)
         parts.append(out)
         if progress:

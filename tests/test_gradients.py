@@ -19,7 +19,7 @@ def _metric(cfg, xi=5e-4, kappa=1e-3, alpha=0.0, m_c=20e3, qa=1.746e8):
 @pytest.mark.parametrize("name,x0,h", [("xi", 5e-4, 1e-7), ("kappa", 1e-3, 1e-7), ("alpha", 0.3, 1e-5),
                                        ("m_c", 20e3, 1.0), ("qa", 1.746e8, 1e3)])
 def test_grad_matches_central_differences_tight(name, x0, h):
-    cfg = jh.SolverConfig(t_end=4.0, record_every=10, slack="off")
+    cfg = jh.SolverConfig(t_end=6.0, record_every=10, slack="off")  # > the 5 s settling time
     f = lambda x: _metric(cfg, **{name: x})  # noqa: E731
     g = float(jax.grad(f)(x0))
     fd = (float(f(x0 + h)) - float(f(x0 - h))) / (2 * h)
