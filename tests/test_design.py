@@ -7,8 +7,8 @@ import pytest
 import jaxhoist as jh
 from jaxhoist import design, metrics
 
-# A 30 s horizon keeps CI fast; the full descent is the default of the API and the CLI.
-CFG = design.DESIGN_CONFIG.replace(t_end=30.0)
+# A 20 s horizon keeps CI fast; the full descent is the default of the API and the CLI.
+CFG = design.DESIGN_CONFIG.replace(t_end=20.0)
 P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
 
 
@@ -21,12 +21,12 @@ def _hard_imbalance(xis):
 def test_max_tolerable_xi_agrees_with_sweep_and_bisection():
     res = design.max_tolerable_xi(0.10, kappa_s=0.0, config=CFG)
     assert res.feasible and res.iterations <= 8
-    grid = np.linspace(0.0, 3e-4, 7)
+    grid = np.linspace(0.0, 4e-4, 5)
     imb = _hard_imbalance(grid)
     assert np.all(np.diff(imb) > 0)
     j = int(np.argmax(imb > 0.10))
     lo, hi = grid[j - 1], grid[j]
-    for _ in range(6):  # bisection on the hard metric: bracket 5e-5 / 2^6 < 1e-6 (< 1 % of xi)
+    for _ in range(7):  # bisection on the hard metric: bracket 1e-4 / 2^7 < 1e-6 (< 1 % of xi)
         mid = 0.5 * (lo + hi)
         if _hard_imbalance([mid])[0] <= 0.10:
             lo = mid

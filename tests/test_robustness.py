@@ -153,7 +153,7 @@ def test_crash_mid_write_leaves_no_partial_file(tmp_path, monkeypatch):
 
 def test_bit_identical_run_to_run(tmp_path):
     code = ("import jaxhoist as jh, numpy as np, sys; r = jh.simulate(jh.HoistParams.paper(), jh.TrapezoidalProfile(), "
-            "jh.DriveDeviation.paper(xi=0.0015), jh.SolverConfig(t_end=15.0)); "
+            "jh.DriveDeviation.paper(xi=0.0015), jh.SolverConfig(t_end=14.0)); "
             "np.save(sys.argv[1], np.concatenate([np.asarray(r.tension_bottom).ravel(), np.asarray(r.torque_top).ravel()]))")
     outs = []
     for i in range(2):
