@@ -337,6 +337,7 @@ def _cmd_tolerance(args):
         "allocation": {"t_xi": alloc.t_xi, "t_kappa": alloc.t_kappa, "cost": alloc.cost,
                        "radius_tolerance_mm": 1e3 * alloc.t_xi * R, "roundness_tolerance_mm": 1e3 * alloc.t_kappa * R,
                        "p95_design_sample": alloc.p95, "samples": args.samples,
+                       "p95_fresh_sample_16x": alloc.fresh_p95,
                        "p95_verification_resimulated": alloc.verify_p95, "verification_drums": args.verify,
                        "superposition_max_abs_error": alloc.verify_max_abs_error, "history": alloc.history},
         "config": cfg.__dict__,
@@ -350,7 +351,8 @@ def _cmd_tolerance(args):
     print(single.message)
     print(f"joint tolerances for P95 imbalance <= {100 * args.limit:.1f} %: radius +-{1e3 * alloc.t_xi * R:.3f} mm "
           f"(xi {alloc.t_xi:.3g}), out-of-roundness {1e3 * alloc.t_kappa * R:.3f} mm (kappa_s {alloc.t_kappa:.3g}); "
-          f"P95 design {100 * alloc.p95:.2f} %, re-simulated {100 * (alloc.verify_p95 or float('nan')):.2f} %")
+          f"P95 design {100 * alloc.p95:.2f} %, fresh 16x sample {100 * alloc.fresh_p95:.2f} %, "
+          f"re-simulated {100 * (alloc.verify_p95 or float('nan')):.2f} % ({args.verify} drums)")
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
 
 

@@ -114,9 +114,10 @@ class ToleranceAllocation(NamedTuple):
 
     t_xi [-], t_kappa [-]: tolerances (xi_i ~ U(-t_xi, t_xi), kappa_i ~ U(0, t_kappa));
     cost: c_xi / t_xi + c_kappa / t_kappa; p95: 95th percentile of the imbalance over the
-    design sample at the optimum [-]; verify_p95: the same over a fresh, re-simulated sample
-    (None if not verified); verify_max_abs_error: largest difference between the superposed
-    and the re-simulated imbalance of the verification drums; history: (step, cost, p95).
+    design sample at the optimum [-]; fresh_p95: the same over a fresh sample 16x larger
+    (superposed); verify_p95: over ``verify`` fresh drums re-simulated with the full model
+    (hard slack; None if not verified); verify_max_abs_error: largest difference between the
+    superposed and the re-simulated imbalance of those drums; history: (step, cost, p95).
     """
 
     t_xi: float
@@ -124,6 +125,7 @@ class ToleranceAllocation(NamedTuple):
     cost: float
     p95: float
     limit: float
+    fresh_p95: float
     verify_p95: Optional[float]
     verify_max_abs_error: Optional[float]
     history: list
@@ -193,7 +195,9 @@ def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float =
     Adam (optax) on log-tolerances with a quadratic penalty whose weight doubles every 50
     steps, then an exact feasibility scaling (bisection on a common factor) so the constraint
     holds at the reported optimum. ``verify`` > 0 re-simulates that many fresh drums with the
-    full model (hard slack) and reports their P95 and the superposition error.
+    full model (hard slack) and reports their P95 and the superposition error; the P95 of a
+    fresh sample 16x the design size (superposed: exact while the ropes stay tight) is reported
+    as ``fresh_p95``.
     """
     if not (isinstance(limit, (int, float)) and 0 < limit < 1):
         raise ValueError(f"limit = {limit!r} must be a fraction in (0, 1)")
@@ -249,6 +253,8 @@ def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float =
     log_t = log_t + lo
     t_xi, t_kappa = (float(x) for x in jnp.exp(log_t))
     p = float(p95(log_t))
+    fresh = _draws(jax.random.PRNGKey(seed + 2), 16 * samples, k)
+    fresh_p95 = float(sample_p95(basis, t_xi, t_kappa, fresh, settle, smooth=False)[0])
     v_p95 = v_err = None
     if verify:
         vd = _draws(jax.random.PRNGKey(seed + 1), verify, k)
@@ -260,4 +266,4 @@ def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float =
         imb_sup = np.asarray(sample_p95(basis, t_xi, t_kappa, vd, settle, smooth=False)[1])
         v_p95 = float(np.quantile(imb_sim, 0.95))
         v_err = float(np.abs(imb_sim - imb_sup).max())
-    return ToleranceAllocation(t_xi, t_kappa, float(cost(log_t)), p, limit, v_p95, v_err, history)
+    return ToleranceAllocation(t_xi, t_kappa, float(cost(log_t)), p, limit, fresh_p95, v_p95, v_err, history)
