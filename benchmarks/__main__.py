@@ -93,8 +93,9 @@ def batch(sizes, t_end):
     cfg = jh.SolverConfig(t_end=t_end, record_every=10)
     for B in sizes:
         devs = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(jnp.linspace(0.0, 1.5e-3, B))
-        jh.sweep(P, PROFILE, devs, cfg, chunk_size=B)
-        run, _ = _timed(lambda: jh.sweep(P, PROFILE, devs, cfg, chunk_size=B).tension_bottom)
+        chunk = min(B, 32)  # one 64-design vmapped call stalled in XLA's CPU runtime here
+        jh.sweep(P, PROFILE, devs, cfg, chunk_size=chunk)
+        run, _ = _timed(lambda: jh.sweep(P, PROFILE, devs, cfg, chunk_size=chunk).tension_bottom)
         rows.append({"B": B, "s_per_design": run / B})
     for r in rows:
         r["ratio_to_B1"] = r["s_per_design"] / rows[0]["s_per_design"]
@@ -130,6 +131,14 @@ def gradient(t_end):
 
 
 def _markdown(res):
+    failed = [k for k, v in res.items() if isinstance(v, dict) and "error" in v]
+    if failed:
+        return "# jaxhoist benchmarks\n\nSections that failed: " + ", ".join(
+            f"{k} ({res[k]['error']})" for k in failed) + "\n\n```\n" + json.dumps(res, indent=1) + "\n```\n"
+    return _markdown_ok(res)
+
+
+def _markdown_ok(res):
     m = res["meta"]
     L = [f"# jaxhoist benchmarks", "", f"Run {m['date']} on {m['cpu']} ({m['cores']} cores), JAX {m['jax']}, "
          f"float64, CPU. Command: `python -m benchmarks{' --quick' if m['quick'] else ''}`.", ""]
@@ -151,7 +160,7 @@ def _markdown(res):
           "## Scaling with elements (per-step time, ratio to n = 5)", "", "| n | ratio | us/step | compile s |",
           "|---|---|---|---|"]
     L += [f"| {r['n']} | {r['ratio_to_n5']:.2f} | {r['us_per_step']:.1f} | {r['compile_s']:.1f} |" for r in res["scaling"]]
-    L += ["", f"## Batch throughput (`jh.sweep`, {res['batch_t_end']:g} s simulated per design)", "",
+    L += ["", f"## Batch throughput (`jh.sweep`, {res['batch_t_end']:g} s simulated per design, chunks of <= 32)", "",
           "| B | time per design / B = 1 | s per design |", "|---|---|---|"]
     L += [f"| {r['B']} | {r['ratio_to_B1']:.2f} | {r['s_per_design']:.3f} |" for r in res["batch"]]
     g = res["gradient"]
@@ -164,22 +173,38 @@ def _markdown(res):
     return "\n".join(L) + "\n"
 
 
+def _sections(q):
+    steps = [("peers", lambda: peers(1.0 if q else 5.0, q)), ("single_descent", single_descent),
+             ("scaling", lambda: scaling((5, 10) if q else (5, 10, 20, 40, 80), 0.5 if q else 2.0)),
+             ("batch", lambda: batch((1, 8) if q else (1, 8, 32, 96), 0.5 if q else 2.0)),
+             ("gradient", lambda: gradient(2.0 if q else None))]
+    return dict(steps)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m benchmarks")
     ap.add_argument("--quick", action="store_true", help="short horizons, no Radau peer (a smoke run)")
+    ap.add_argument("--section", default=None, help=argparse.SUPPRESS)  # internal: run one section
+    ap.add_argument("--timeout", type=float, default=600.0, help="seconds allowed per section (default 600)")
     args = ap.parse_args(argv)
     q = args.quick
+    if args.section:  # child process: one section, JSON on stdout
+        print(json.dumps(_sections(q)[args.section]()))
+        return
     res = {"meta": {"date": datetime.date.today().isoformat(), "cpu": _cpu(), "cores": os.cpu_count(),
                     "jax": jax.__version__, "quick": q}}
-    steps = [("peers", lambda: peers(1.0 if q else 5.0, q)), ("single_descent", single_descent),
-             ("scaling", lambda: scaling((5, 10) if q else (5, 10, 20, 40, 80), 0.5 if q else 2.0)),
-             ("batch", lambda: batch((1, 8) if q else (1, 8, 64, 256), 0.5 if q else 2.0)),
-             ("gradient", lambda: gradient(2.0 if q else None))]
-    if q:
-        steps = [s for s in steps if s[0] != "single_descent"]
-    for name, fn in steps:
+    names = [n for n in _sections(q) if not (q and n == "single_descent")]
+    for name in names:
+        # Each section in a fresh process: isolates compile caches and, with a timeout, the
+        # occasional stall of XLA's CPU runtime seen in long multi-compile sessions here.
         t0 = time.perf_counter()
-        res[name] = fn()
+        cmd = [sys.executable, "-m", "benchmarks", "--section", name] + (["--quick"] if q else [])
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout, cwd=HERE.parent)
+            res[name] = json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else {
+                "error": proc.stderr.strip().splitlines()[-1:]}
+        except subprocess.TimeoutExpired:
+            res[name] = {"error": f"timed out after {args.timeout:.0f} s"}
         print(f"[{name}] {time.perf_counter() - t0:.1f} s: {json.dumps(res[name])[:300]}", flush=True)
     res["batch_t_end"] = 0.5 if q else 2.0
     if q:

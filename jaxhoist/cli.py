@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1e-3)")
     w.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: whole descent)")
     w.add_argument("--slack", choices=("hard", "smooth", "off"), default="hard", help="slack model (default hard)")
-    w.add_argument("--chunk-size", type=int, default=64, help="designs per compiled batch (default 64)")
+    w.add_argument("--chunk-size", type=int, default=32, help="designs per compiled batch (default 32)")
     w.add_argument("--out", required=True, help="output .npz file")
     w.add_argument("--plot", default=None, help="also plot each metric against the swept parameter (PNG)")
     w.add_argument("--overwrite", action="store_true", help="replace existing output files")

@@ -85,11 +85,12 @@ def _compiled(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices):
 
 
 def sweep(params: HoistParams, profile, deviations: DriveDeviation, config: SolverConfig = SolverConfig(),
-          devices=None, chunk_size: int = 64, progress: bool = False) -> Result:
+          devices=None, chunk_size: int = 32, progress: bool = False) -> Result:
     """Simulate a batch of designs: returns a ``Result`` with a leading batch axis ``(B, ...)``.
 
     Any leaf of ``params`` / ``deviations`` may carry a leading batch axis of size B (see
-    :func:`_batch_axes`). The batch runs in chunks of ``chunk_size`` designs (bounding memory),
+    :func:`_batch_axes`). The batch runs in chunks of ``chunk_size`` designs (bounding memory;
+    the default 32 because one 64-design vmapped call stalled in XLA's CPU runtime here),
     each one vmapped, jit-compiled call (compiled once). ``devices``: a list of JAX devices
     over which each chunk's batch axis is sharded (``jax.sharding`` Mesh + NamedSharding); the
     same code runs multi-host after ``jax.distributed.initialize()`` with
