@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .deviation import DriveDeviation
-from .params import ROPE_FIELDS, HoistParams
+from .params import ROPE_FIELDS, SCALAR_FIELDS, HoistParams
 from .simulate import Result, SolverConfig, _check_inputs, _run_impl, n_records
 
 
@@ -26,7 +26,7 @@ def _batch_axes(params: HoistParams, deviations: DriveDeviation):
     """
     sizes = set()
     p_axes = {}
-    for name in ROPE_FIELDS + ("m_c", "J_cx", "J_cz", "k_c", "c_c", "r1", "r2", "d", "R", "g"):
+    for name in ROPE_FIELDS + SCALAR_FIELDS:
         x = getattr(params, name)
         expected = 1 if name in ROPE_FIELDS else 0
         if x.ndim == expected + 1:
