@@ -102,6 +102,107 @@ def batch(sizes, t_end):
     return rows
 
 
+ACC_FINE_DT = 6.25e-5  # s: the finest jaxhoist step and the reference's sampling
+ACC_DTS = (2e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4, 6.25e-5)
+ACC_BIN = 0.01  # s: the interval of the anti-aliased (mean) series, 100 Hz
+ACC_INTEGRATORS = (("newmark", 1.0), ("generalized_alpha", 0.8), ("generalized_alpha", 0.5))
+ACC_TARGET_N = 10.0
+
+
+def _lowpass(x, fs, cutoff=10.0):
+    """Zero-phase 4th-order Butterworth low-pass [Hz] of ``x`` ``(steps, k)`` sampled at fs."""
+    from scipy.signal import butter, filtfilt
+
+    b, a = butter(4, cutoff / (0.5 * fs))
+    return filtfilt(b, a, x, axis=0)
+
+
+def _bin_mean(x, r):
+    """Mean over consecutive groups of r samples ending at each recorded time (jaxhoist's record="mean")."""
+    x = x[1:]
+    return x[: (len(x) // r) * r].reshape(-1, r, *x.shape[1:]).mean(axis=1)
+
+
+def accuracy(t_end, quick):
+    """Bottom-tension error against a converged Radau reference (tight case, xi = 5e-4, n = 5).
+
+    raw: max |T - T_ref| over every step (point samples). low-pass: both series box-averaged
+    over the same 10 ms intervals (jaxhoist's record="mean"; the reference over the same
+    discrete times), then the < 10 Hz part of the difference (zero-phase Butterworth).
+    """
+    from .ivp_peer import run_radau
+
+    t_ref, (tr, T_ref, nfev) = _timed(lambda: run_radau(t_end=t_end, record_dt=ACC_FINE_DT, rtol=1e-6, atol=1e-8))
+    peers = [{"name": "Radau rtol 1e-6", "s_per_sim_s": t_ref / t_end, "nfev": int(nfev)}]
+    if not quick:
+        t_lo, (_, T_lo, nf_lo) = _timed(lambda: run_radau(t_end=t_end, record_dt=ACC_FINE_DT, rtol=1e-4, atol=1e-6))
+        err = np.abs(T_lo - T_ref)
+        peers.append({"name": "Radau rtol 1e-4", "s_per_sim_s": t_lo / t_end, "nfev": int(nf_lo),
+                      "raw_N": float(err.max()),
+                      "lowpass_N": float(np.abs(_lowpass(_bin_mean(T_lo - T_ref, int(round(ACC_BIN / ACC_FINE_DT))),
+                                                         1 / ACC_BIN)).max())})
+    dev = jh.DriveDeviation.paper(xi=5e-4)
+    rows = []
+    for integrator, rho in ACC_INTEGRATORS:
+        for dt in ACC_DTS:
+            stride = int(round(dt / ACC_FINE_DT))
+            bins = int(round(ACC_BIN / dt))
+            base = jh.SolverConfig(dt=dt, t_end=t_end, slack="off", integrator=integrator, rho_inf=rho)
+            point, mean = base.replace(record_every=1), base.replace(record_every=bins, record="mean")
+            jh.simulate(P, PROFILE, dev, point)
+            run = min(_timed(lambda: jh.simulate(P, PROFILE, dev, point))[0] for _ in range(3))
+            T = np.asarray(jh.simulate(P, PROFILE, dev, point).tension_bottom)
+            Tm = np.asarray(jh.simulate(P, PROFILE, dev, mean).tension_bottom)[1:]
+            ref = T_ref[::stride]
+            low = _lowpass(Tm - _bin_mean(ref, bins), 1 / ACC_BIN)
+            rows.append({"integrator": integrator, "rho_inf": rho, "dt": dt, "s_per_sim_s": run / t_end,
+                         "us_per_step": 1e6 * run / (t_end / dt), "raw_N": float(np.abs(T - ref).max()),
+                         "lowpass_N": float(np.abs(low).max()),
+                         "aliased_N": float(np.abs(_lowpass(T[bins::bins] - ref[bins::bins], 1 / ACC_BIN)).max())})
+    need = {}
+    for integrator, rho in ACC_INTEGRATORS:
+        key = integrator if integrator == "newmark" else f"{integrator} rho_inf={rho:g}"
+        mine = [r for r in rows if r["integrator"] == integrator and r["rho_inf"] == rho]
+        need[key] = {kind: max((r["dt"] for r in mine if r[kind] <= ACC_TARGET_N), default=None)
+                     for kind in ("raw_N", "lowpass_N")}
+    out = {"t_end_s": t_end, "reference": "Radau rtol 1e-6 atol 1e-8", "reference_s": t_ref, "peers": peers,
+           "rows": rows, "largest_dt_for_10N": need, "quick": quick}
+    try:
+        out["plot"] = _accuracy_plot(out)
+    except Exception as exc:  # the numbers matter more than the figure
+        out["plot_error"] = repr(exc)
+    return out
+
+
+def _accuracy_plot(acc):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for ax, kind, title in zip(axes, ("raw_N", "lowpass_N"), ("raw bottom tension", "< 10 Hz part (anti-aliased)")):
+        for (integrator, rho), marker in zip(ACC_INTEGRATORS, "os^"):
+            mine = [r for r in acc["rows"] if r["integrator"] == integrator and r["rho_inf"] == rho]
+            label = "Newmark (avg. accel.)" if integrator == "newmark" else f"generalized-alpha rho_inf = {rho:g}"
+            ax.loglog([r["s_per_sim_s"] for r in mine], [max(r[kind], 1e-3) for r in mine], marker + "-", label=label)
+            for r in mine:
+                ax.annotate(f"{r['dt'] * 1e3:g} ms", (r["s_per_sim_s"], max(r[kind], 1e-3)), fontsize=7)
+        for peer in acc["peers"][1:]:
+            ax.loglog([peer["s_per_sim_s"]], [peer[kind]], "kD", label=peer["name"])
+        ax.axvline(acc["peers"][0]["s_per_sim_s"], color="k", ls=":", label="Radau rtol 1e-6 (the reference)")
+        ax.axhline(ACC_TARGET_N, color="r", lw=0.8, ls="--", label="10 N target")
+        ax.set_xlabel("wall time per simulated second [s]")
+        ax.set_title(title)
+    axes[0].set_ylabel("max error against the reference [N]")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"Accuracy vs cost, tight case (xi = 5e-4, n = 5), first {acc['t_end_s']:g} s")
+    fig.tight_layout()
+    path = HERE / ("accuracy_quick.png" if acc["quick"] else "accuracy.png")
+    fig.savefig(path, dpi=110)
+    return path.name
+
+
 _GRAD_SCRIPT = r"""
 import json, resource, sys, time, jax, jax.numpy as jnp, jaxhoist as jh
 from jaxhoist import metrics
@@ -131,50 +232,117 @@ def gradient(t_end):
 
 
 def _markdown(res):
-    failed = [k for k, v in res.items() if isinstance(v, dict) and "error" in v]
-    if failed:
-        return "# jaxhoist benchmarks\n\nSections that failed: " + ", ".join(
-            f"{k} ({res[k]['error']})" for k in failed) + "\n\n```\n" + json.dumps(res, indent=1) + "\n```\n"
-    return _markdown_ok(res)
-
-
-def _markdown_ok(res):
+    """RESULTS.md: every section that ran, the failures named, the targets of the issue last."""
     m = res["meta"]
-    L = [f"# jaxhoist benchmarks", "", f"Run {m['date']} on {m['cpu']} ({m['cores']} cores), JAX {m['jax']}, "
-         f"float64, CPU. Command: `python -m benchmarks{' --quick' if m['quick'] else ''}`.", ""]
-    p = res["peers"]
-    L += ["## Peers (same model, same dt = 1 ms, tight ropes, n = 5)", "",
-          "| comparison | ratio | context |", "|---|---|---|",
-          f"| NumPy per-step assembly + `numpy.linalg.solve` / jaxhoist | **{p['numpy_over_jaxhoist']:.1f}x** | "
-          f"{p['t_end_s']:g} s simulated: NumPy {p['numpy_s']:.2f} s, jaxhoist {p['jaxhoist_s']:.3f} s; "
-          f"agree to {p['agreement_rel']:.1e} relative |"]
+    L = ["# jaxhoist benchmarks", "", f"Run {m['date']} on {m['cpu']} ({m['cores']} cores), JAX {m['jax']}, "
+         f"float64, CPU. Command: `python -m benchmarks{' --quick' if m['quick'] else ''}` (each section in its own "
+         "process, with a timeout). Ratios first, absolute times as context.", ""]
+    for name, render in (("peers", _md_peers), ("single_descent", _md_single), ("accuracy", _md_accuracy),
+                         ("scaling", _md_scaling), ("batch", _md_batch), ("gradient", _md_gradient)):
+        sec = res.get(name)
+        if sec is None:
+            continue
+        if isinstance(sec, dict) and "error" in sec:
+            L += [f"## {name}", "", f"**Did not complete in this run**: {sec['error']}", ""]
+            continue
+        L += render(res, sec) + [""]
+    L += _md_targets(res)
+    return "\n".join(L) + "\n"
+
+
+def _ok(res, name):
+    sec = res.get(name)
+    return sec is not None and not (isinstance(sec, dict) and "error" in sec)
+
+
+def _md_peers(res, p):
+    L = ["## Peers (same model, same dt = 1 ms, tight ropes, n = 5)", "",
+         "| comparison | ratio | context |", "|---|---|---|",
+         f"| NumPy per-step assembly + `numpy.linalg.solve` / jaxhoist | **{p['numpy_over_jaxhoist']:.1f}x** | "
+         f"{p['t_end_s']:g} s simulated: NumPy {p['numpy_s']:.2f} s, jaxhoist {p['jaxhoist_s']:.3f} s; "
+         f"agree to {p['agreement_rel']:.1e} relative |"]
     if "radau_s" in p:
         L += [f"| `solve_ivp` Radau (rtol 1e-6, atol 1e-8) / jaxhoist | **{p['radau_over_jaxhoist']:.0f}x** | "
               f"{p['radau_t_end_s']:g} s simulated: {p['radau_s']:.1f} s, {p['radau_nfev']} RHS evaluations; "
-              f"max |T_Radau - T_Newmark| = {p['radau_vs_newmark_max_abs_N']:.0f} N |"]
-    s = res["single_descent"]
-    L += ["", "## Single descent (112 s, n = 5, dt = 1 ms, 112000 steps)", "",
-          f"- after compilation: **{s['run_s']:.2f} s = {s['us_per_step']:.1f} us/step**; compile {s['compile_s']:.1f} s",
-          f"- NumPy peer at the same per-step cost would need {s['steps'] * p['numpy_s'] / p['steps']:.0f} s "
-          f"({p['numpy_over_jaxhoist']:.1f}x)", "",
-          "## Scaling with elements (per-step time, ratio to n = 5)", "", "| n | ratio | us/step | compile s |",
-          "|---|---|---|---|"]
-    L += [f"| {r['n']} | {r['ratio_to_n5']:.2f} | {r['us_per_step']:.1f} | {r['compile_s']:.1f} |" for r in res["scaling"]]
-    L += ["", f"## Batch throughput (`jh.sweep`, {res['batch_t_end']:g} s simulated per design, chunks of <= 32)", "",
-          "| B | time per design / B = 1 | s per design |", "|---|---|---|"]
-    L += [f"| {r['B']} | {r['ratio_to_B1']:.2f} | {r['s_per_design']:.3f} |" for r in res["batch"]]
-    g = res["gradient"]
-    L += ["", f"## Gradient of the smooth imbalance ({g['t_end']}, checkpointed scan)", "",
-          f"- time: **{g['time_ratio']:.2f}x** the forward run ({g['gradient']['run_s']:.1f} s vs {g['forward']['run_s']:.1f} s)",
-          f"- peak memory (max RSS of a fresh process, compilation included): gradient {g['gradient']['max_rss_MB']:.0f} MB, "
-          f"forward {g['forward']['max_rss_MB']:.0f} MB: **+{g['extra_rss_MB']:.0f} MB**", ""]
-    L += ["## Against the targets of the benchmark issue", "",
-          "Targets not met are listed as measured; see the closing note of the issue for what would close them."]
-    return "\n".join(L) + "\n"
+              f"max abs(T_Radau - T_Newmark) = {p['radau_vs_newmark_max_abs_N']:.0f} N |"]
+    L += ["", "diffrax (optional peer of the issue) is not installed here and not a dependency; not measured."]
+    return L
+
+
+def _md_single(res, s):
+    L = ["## Single descent (112 s, n = 5, dt = 1 ms, 112000 steps)", "",
+         f"- after compilation: **{s['run_s']:.2f} s = {s['us_per_step']:.1f} us/step**; compile {s['compile_s']:.1f} s"]
+    if _ok(res, "peers"):
+        p = res["peers"]
+        L += [f"- the NumPy peer at its measured per-step cost: {s['steps'] * p['numpy_s'] / p['steps']:.0f} s"]
+    return L
+
+
+def _md_accuracy(res, acc):
+    L = [f"## Accuracy per cost (tight case xi = 5e-4, n = 5, first {acc['t_end_s']:g} s)", "",
+         f"Reference: {acc['reference']} ({acc['reference_s']:.0f} s), sampled every {ACC_FINE_DT * 1e3:g} ms. "
+         "`raw`: max abs(T - T_ref) of the bottom tension over every step. `< 10 Hz`: both series averaged over the same "
+         "10 ms intervals (jaxhoist `record=\"mean\"`, the reference over the same discrete times), then the < 10 Hz "
+         "part of the difference (zero-phase Butterworth). `aliased`: the same low-pass of 10 ms *point* samples, "
+         "which folds the > 50 Hz element-mode error into the band. Cost: wall time per simulated second.", "",
+         "| integrator | dt [ms] | raw [N] | < 10 Hz [N] | aliased [N] | us/step | s per simulated s |",
+         "|---|---|---|---|---|---|---|"]
+    for r in acc["rows"]:
+        name = "Newmark" if r["integrator"] == "newmark" else f"gen.-alpha rho_inf={r['rho_inf']:g}"
+        L += [f"| {name} | {r['dt'] * 1e3:g} | {r['raw_N']:.1f} | {r['lowpass_N']:.2f} | {r['aliased_N']:.1f} | "
+              f"{r['us_per_step']:.1f} | {r['s_per_sim_s']:.3f} |"]
+    for p in acc["peers"][1:]:
+        L += [f"| {p['name']} | adaptive | {p['raw_N']:.2f} | {p['lowpass_N']:.3f} | - | - | {p['s_per_sim_s']:.1f} |"]
+    L += ["", f"Largest dt meeting the {ACC_TARGET_N:g} N target (of those tried; None: none did):", ""]
+    for key, v in acc["largest_dt_for_10N"].items():
+        fmt = lambda d: "None" if d is None else f"{d * 1e3:g} ms"  # noqa: E731
+        L += [f"- {key}: raw {fmt(v['raw_N'])}, < 10 Hz {fmt(v['lowpass_N'])}"]
+    if "plot" in acc:
+        L += ["", f"![accuracy vs cost]({acc['plot']})"]
+    return L
+
+
+def _md_scaling(res, rows):
+    L = ["## Scaling with elements (per-step time, ratio to n = 5)", "", "| n | ratio | us/step | compile s |",
+         "|---|---|---|---|"]
+    return L + [f"| {r['n']} | {r['ratio_to_n5']:.2f} | {r['us_per_step']:.1f} | {r['compile_s']:.1f} |" for r in rows]
+
+
+def _md_batch(res, rows):
+    L = [f"## Batch throughput (`jh.sweep`, {res['batch_t_end']:g} s simulated per design, chunks of <= 32)", "",
+         "| B | time per design / B = 1 | s per design |", "|---|---|---|"]
+    return L + [f"| {r['B']} | {r['ratio_to_B1']:.2f} | {r['s_per_design']:.3f} |" for r in rows]
+
+
+def _md_gradient(res, g):
+    return [f"## Gradient of the smooth imbalance ({g['t_end']}, checkpointed scan)", "",
+            f"- time: **{g['time_ratio']:.2f}x** the forward run ({g['gradient']['run_s']:.1f} s vs {g['forward']['run_s']:.1f} s)",
+            f"- peak memory (max RSS of a fresh process, compilation included): gradient {g['gradient']['max_rss_MB']:.0f} MB, "
+            f"forward {g['forward']['max_rss_MB']:.0f} MB: **+{g['extra_rss_MB']:.0f} MB**"]
+
+
+def _md_targets(res):
+    L = ["## Against the targets of the benchmark issue", "", "| target | goal | measured |", "|---|---|---|"]
+    if _ok(res, "single_descent") and _ok(res, "peers"):
+        s, p = res["single_descent"], res["peers"]
+        L += [f"| single descent after compilation | <= 0.5 s (>= 50x NumPy) | {s['run_s']:.2f} s "
+              f"({s['steps'] * p['numpy_s'] / p['steps'] / s['run_s']:.0f}x NumPy) |"]
+    if _ok(res, "scaling"):
+        rows = res["scaling"]
+        L += [f"| t(n = {rows[-1]['n']}) / t(n = 5) | <= 20 (n = 80) | {rows[-1]['ratio_to_n5']:.1f} |",
+              f"| compile time | <= 10 s | up to {max(r['compile_s'] for r in rows):.1f} s |"]
+    if _ok(res, "batch"):
+        rows = res["batch"]
+        L += [f"| batch of {rows[-1]['B']}: time per descent / single | <= 1/5 | {rows[-1]['ratio_to_B1']:.2f} |"]
+    if _ok(res, "gradient"):
+        g = res["gradient"]
+        L += [f"| gradient | <= 4x forward, <= 256 MB over forward | {g['time_ratio']:.1f}x, +{g['extra_rss_MB']:.0f} MB |"]
+    return L
 
 
 def _sections(q):
     steps = [("peers", lambda: peers(1.0 if q else 5.0, q)), ("single_descent", single_descent),
+             ("accuracy", lambda: accuracy(0.2 if q else 1.0, q)),
              ("scaling", lambda: scaling((5, 10) if q else (5, 10, 20, 40, 80), 0.5 if q else 2.0)),
              ("batch", lambda: batch((1, 8) if q else (1, 8, 32, 96), 0.5 if q else 2.0)),
              ("gradient", lambda: gradient(2.0 if q else None))]

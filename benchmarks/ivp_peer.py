@@ -12,6 +12,7 @@ from .numpy_peer import Model, deviation, profile
 
 
 def run_radau(xi=5e-4, kappa_s=1e-3, n=5, t_end=5.0, record_dt=0.01, rtol=1e-6, atol=1e-8):
+    """Bottom tensions ``(steps, k)`` [N] at t = 0, record_dt, ..., t_end, and the RHS count."""
     m = Model(n)
     G = m.G
     Gp = G.T @ np.linalg.inv(G @ G.T)
@@ -43,7 +44,7 @@ def run_radau(xi=5e-4, kappa_s=1e-3, n=5, t_end=5.0, record_dt=0.01, rtol=1e-6, 
     _, _, K0, F0 = m.matrices(l0, 0.0, 0.0)
     Q0, _ = m.kkt(K0, F0, rb(deviation(l0, 0.0, 0.0, xi, kappa_s)[0]))
     y0 = np.concatenate([Z.T @ (Q0 - parts(0.0)[5]), np.zeros(nq)])
-    t_eval = np.arange(0.0, t_end + 1e-12, record_dt)
+    t_eval = np.arange(int(round(t_end / record_dt)) + 1) * record_dt
     sol = solve_ivp(rhs, (0.0, t_end), y0, method="Radau", t_eval=t_eval, rtol=rtol, atol=atol, jac=jac)
     T = np.array([m.tension_bottom(parts(t)[5] + Z @ sol.y[:nq, i], profile(t)[0]) for i, t in enumerate(sol.t)])
     return sol.t, T, sol.nfev

@@ -87,9 +87,9 @@ class System(NamedTuple):
     F: jnp.ndarray
 
 
-def _rope_blocks(params, length, velocity, acceleration, n):
+def _rope_blocks(params, length, velocity, acceleration, n, formulation):
     """Per-rope assembled matrices ``(k, 2N, 2N)`` and loads ``(k, 2N)`` (FEM scatter)."""
-    el = rope_element_matrices(params, length, velocity, acceleration, n)
+    el = rope_element_matrices(params, length, velocity, acceleration, n, formulation)
     dofs = _element_dofs(n)
     size = 2 * (2 * n + 1)
     k = params.n_ropes
@@ -122,12 +122,12 @@ def conveyance_blocks(params, acceleration):
     return Mc, Cc, Kc, Fc
 
 
-def assemble_reference(params, length, velocity, acceleration, n: int) -> System:
+def assemble_reference(params, length, velocity, acceleration, n: int, formulation: str = "paper") -> System:
     """Global M, C, K, F at l, v, a by quadrature of every element and FEM scatter.
 
     The direct route (used by tests as the reference for :func:`assemble`).
     """
-    m, c, k, f = _rope_blocks(params, length, velocity, acceleration, n)
+    m, c, k, f = _rope_blocks(params, length, velocity, acceleration, n, formulation)
     return _with_conveyance(params, acceleration, m, c, k, f)
 
 
@@ -141,15 +141,17 @@ def _with_conveyance(params, acceleration, m, c, k, f):
 _MONOMIALS = {
     "A1": ("l",), "A2": ("1",), "A3": ("v",), "A4": ("1/l",), "A5": ("v/l",), "A6": ("v2/l", "a"),
     "A7": ("v/l",), "A8": ("l",), "A9": ("1",), "A10": ("1",), "A11": ("1",), "A12": ("v/l",),
-    "A13": ("1/l",), "A14": ("1/l",), "A15": ("l",),
+    "A13": ("1/l",), "A14": ("1/l",), "A15": ("l",), "A16": ("v/l2",), "A17": ("1/l2",),
 }
 # A sample (l, v, a) at which exactly that monomial of each integral is 1 and the others 0.
 _PROBES = {"l": (1.0, 0.0, 0.0), "1": (1.0, 0.0, 0.0), "1/l": (1.0, 0.0, 0.0), "v": (1.0, 1.0, 0.0),
-           "v/l": (1.0, 1.0, 0.0), "v2/l": (1.0, 1.0, 0.0), "a": (1.0, 0.0, 1.0)}
+           "v/l": (1.0, 1.0, 0.0), "v2/l": (1.0, 1.0, 0.0), "a": (1.0, 0.0, 1.0),
+           "v/l2": (1.0, 1.0, 0.0), "1/l2": (1.0, 0.0, 0.0)}
 
 
 def _monomial(name, l, v, a):
-    return {"l": l, "1": 1.0, "1/l": 1.0 / l, "v": v, "v/l": v / l, "v2/l": v * v / l, "a": a}[name]
+    return {"l": l, "1": 1.0, "1/l": 1.0 / l, "v": v, "v/l": v / l, "v2/l": v * v / l, "a": a,
+            "v/l2": v / (l * l), "1/l2": 1.0 / (l * l)}[name]
 
 
 def _assemble_integral(vals, n):
@@ -180,8 +182,9 @@ def integral_basis(n: int) -> dict:
     return out
 
 
-def assemble(params, length, velocity, acceleration, n: int, basis: dict | None = None) -> System:
-    """Global M, C, K, F of the unconstrained system at l, v, a (SI units).
+def assemble(params, length, velocity, acceleration, n: int, basis: dict | None = None,
+             formulation: str = "paper") -> System:
+    """Global M, C, K, F of the unconstrained system at l, v, a (SI units) in ``formulation``.
 
     The per-rope integrals are formed by exact scaling of the precomputed ``basis`` (see
     :func:`integral_basis`) and the Appendix matrices are applied to the assembled integrals:
@@ -190,10 +193,12 @@ def assemble(params, length, velocity, acceleration, n: int, basis: dict | None 
     """
     basis = integral_basis(n) if basis is None else basis
     l, v, a = length, velocity, acceleration
+    # Integrals a formulation does not use are dead code that XLA removes.
     ints = {name: sum(_monomial(m, l, v, a) * basis[(name, m)] for m in monos) for name, monos in _MONOMIALS.items()}
     A = Integrals(**ints)
     from .params import ROPE_FIELDS
 
     ropes = {name: getattr(params, name) for name in ROPE_FIELDS}
-    el = jax.vmap(lambda rope: element_matrices(A, 1.0, rope, l, v, a, params.m_c, params.g, params.n_ropes))(ropes)
+    el = jax.vmap(lambda rope: element_matrices(A, 1.0, rope, l, v, a, params.m_c, params.g, params.n_ropes,
+                                                formulation))(ropes)
     return _with_conveyance(params, a, el.m, el.c, el.k, el.f)

@@ -6,6 +6,8 @@ import sys
 
 import numpy as np
 
+from .elements import FORMULATIONS
+
 RESULT_KEYS = ("t", "length", "tension_bottom", "tension_top", "torque_top", "torque_bottom",
                "conveyance_disp", "conveyance_acc", "slack", "deviation")
 
@@ -60,7 +62,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--l0", type=float, default=None, help="initial rope length [m] (default 30)")
     s.add_argument("--l-max", type=float, default=None, help="final rope length [m] (default 1566)")
     s.add_argument("--slack", choices=("hard", "smooth", "off"), default=None, help="slack model (default hard)")
-    s.add_argument("--out", required=True, help="output .npz file")
+    s.add_argument("--formulation", choices=FORMULATIONS, default=None,
+                   help="element matrices: the paper's Appendix or the consistent weak form (default paper)")
+    s.add_argument("--integrator", choices=("newmark", "generalized_alpha"), default=None,
+                   help="time integrator (default newmark: average acceleration)")
+    s.add_argument("--rho-inf", type=float, default=None,
+                   help="generalized_alpha spectral radius at infinity in [0, 1] (default 1 = no dissipation)")
+    s.add_argument("--record", choices=("point", "mean"), default=None,
+                   help="samples: the state at each recorded step, or the mean over each interval (default point)")
+    s.add_argument("--profile", action="store_true",
+                   help="print where the time per step goes (assembly, KKT solve, step, recording) and the run's "
+                        "compile time and steps/s; --out is then optional")
+    s.add_argument("--out", default=None, help="output .npz file (required unless --profile)")
     s.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     s.add_argument("--quiet", action="store_true", help="no progress line")
 
@@ -71,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="figures", help="output directory (default figures/)")
     r.add_argument("--n-elements", type=int, default=5, help="elements per rope (default 5)")
     r.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1e-3)")
+    r.add_argument("--formulation", choices=FORMULATIONS, default="paper",
+                   help="element matrices: the paper's Appendix or the consistent weak form (default paper)")
     r.add_argument("--overwrite", action="store_true", help="replace existing output files")
     r.add_argument("--quiet", action="store_true", help="no progress line")
 
@@ -138,11 +153,13 @@ def _case_from_args(args) -> dict:
         xis = [0.0] * k
         xis[1 if k > 1 else 0] = args.xi
         over["deviation"]["xi"] = xis
-    for opt in ("n_elements", "dt", "t_end", "slack"):
+    for opt in ("n_elements", "dt", "t_end", "slack", "formulation", "integrator", "rho_inf", "record"):
         if getattr(args, opt) is not None:
             over["solver"][opt] = getattr(args, opt)
     if any(over["profile"]) and case["profile"].get("kind") != "trapezoidal":
         raise ValueError("--l0/--l-max/--v-max/--a-max apply to a trapezoidal profile only")
+    if args.rho_inf is not None and {**case["solver"], **over["solver"]}.get("integrator") != "generalized_alpha":
+        raise ValueError("--rho-inf applies to --integrator generalized_alpha only")
     case = case_io.merge(case, over)
     dt = case["solver"].get("dt", 1e-3)
     if not (isinstance(dt, (int, float)) and dt > 0):
@@ -157,10 +174,23 @@ def _cmd_simulate(args):
     from . import config as case_io
     from .io import check_writable, save_npz
 
-    check_writable(args.out, args.overwrite)
+    if args.out is None and not args.profile:
+        raise _UsageError("the following arguments are required: --out")
+    if args.out is not None:
+        check_writable(args.out, args.overwrite)
     case = _case_from_args(args)
     params, profile, dev, cfg = case_io.build(case)
-    res = jh.simulate(params, profile, dev, cfg, progress=not args.quiet)
+    if args.profile:
+        from .profiling import _profile
+        from .simulate import _check_finite
+
+        prof, res = _profile(params, profile, dev, cfg, repeats=200)
+        _print_profile(prof, cfg)
+        if args.out is None:
+            return
+        _check_finite(res)
+    else:
+        res = jh.simulate(params, profile, dev, cfg, progress=not args.quiet)
     meta = {"case": case, "jaxhoist": jh.__version__, "units": "SI (m, s, N, N m, rad)"}
     arrays = {k: np.asarray(getattr(res, k)) for k in RESULT_KEYS}
     save_npz(args.out, arrays, meta, overwrite=args.overwrite)
@@ -168,6 +198,19 @@ def _cmd_simulate(args):
     print(f"wrote {args.out}: {T.shape[0]} samples, t = 0..{arrays['t'][-1]:.3f} s, "
           f"bottom tension {T.min() / 1e3:.1f}..{T.max() / 1e3:.1f} kN, slack fraction "
           + ", ".join(f"{x:.3f}" for x in arrays["slack"].mean(axis=0)))
+
+
+def _print_profile(prof, cfg):
+    us, frac = prof["us_per_call"], prof["fraction_of_step"]
+    print(f"profile: n_elements = {cfg.n_elements}, dt = {cfg.dt:g} s, {cfg.integrator}, slack {cfg.slack}; "
+          f"jitted, {prof['repeats']} chained calls each (best of 5)")
+    labels = {"assemble": "matrix assembly (assembly.assemble)", "solve_kkt": "KKT solve (constraints.solve_kkt)",
+              "rest": "rest of the step (frame, predictor, mask, checks)", "step": "one full step (_step)",
+              "record": "recording (_record)"}
+    for key in ("assemble", "solve_kkt", "rest", "step", "record"):
+        print(f"  {labels[key]:<52s} {us[key]:9.2f} us  {frac[key]:6.3f} of a step")
+    print(f"run: {prof['n_steps']} steps, compile {prof['compile_s']:.2f} s, run {prof['run_s']:.3f} s = "
+          f"{prof['steps_per_s']:.0f} steps/s ({prof['run_us_per_step']:.2f} us/step incl. recording)")
 
 
 def _cmd_config(args):
@@ -214,7 +257,8 @@ def _cmd_reproduce(args):
         check_writable(out / name, args.overwrite)
     if args.dt <= 0:
         raise ValueError(f"--dt = {args.dt:g} s must be > 0")
-    cfg = jh.SolverConfig(n_elements=args.n_elements, dt=args.dt, record_every=_record_every(0.01, args.dt))
+    cfg = jh.SolverConfig(n_elements=args.n_elements, dt=args.dt, record_every=_record_every(0.01, args.dt),
+                          formulation=args.formulation)
     params, profile, devs, cfg, res = rp.paper_cases(cfg=cfg, progress=not args.quiet)
     track = rp.track_modes(params, profile, np.linspace(0.0, float(profile.duration), 225), args.n_elements)
     v = np.asarray(profile.kinematics(track.t)[1])

@@ -102,7 +102,7 @@ def check(case: dict, source: str = "case") -> dict:
             if key not in allowed[table]:
                 raise CaseError(f"{where} is not a known key (allowed: {', '.join(allowed[table])})")
             if table == "solver":
-                if key in ("slack", "initial"):
+                if isinstance(getattr(SolverConfig(), key), str):  # slack, initial, formulation, ...
                     ok = isinstance(value, str)
                 elif key in ("n_elements", "record_every", "contact_iterations"):
                     ok = isinstance(value, int) and not isinstance(value, bool)

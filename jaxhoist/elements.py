@@ -1,4 +1,9 @@
-"""Variable-domain three-node elements: integrals A1-A15 and element matrices (Appendix A1).
+"""Variable-domain three-node elements: integrals A1-A17 and element matrices.
+
+Two formulations share these integrals (``FORMULATIONS``): "paper", the Appendix (A1) of the
+paper verbatim (MODEL.md section 3), and "consistent", the Galerkin weak form of the strong
+form with Kelvin-Voigt damping on the material strain rate (derivation: docs/formulation.md),
+which needs two more integrals, A16 and A17.
 
 Everything on this page follows MODEL.md sections 2-3. An element's nodes sit at fixed
 fractions of l(t), so its shape functions depend on time at fixed x (N_t, N_tx, N_tt).
@@ -33,6 +38,8 @@ class Integrals(NamedTuple):
 
     A8, A9, A10, A15 are ``(3,)`` vectors. A10-A13 are the point values at x = l of the
     element's shape functions (s = 1); they enter only the last element (delta_j).
+    A16 = ∫N_x^T N_tx and A17 = ∫N_x^T N_xx are used by the "consistent" formulation only
+    (the material rate of the strain, D eps / Dt = (N_tx + v N_xx) q + N_x q').
     """
 
     A1: jnp.ndarray
@@ -50,6 +57,11 @@ class Integrals(NamedTuple):
     A13: jnp.ndarray
     A14: jnp.ndarray
     A15: jnp.ndarray
+    A16: jnp.ndarray
+    A17: jnp.ndarray
+
+
+FORMULATIONS = ("paper", "consistent")
 
 
 def _fields(s, j, length, velocity, acceleration, n):
@@ -70,26 +82,26 @@ def _integrands(s, j, length, velocity, acceleration, n):
     N, Nx, Nxx, Nt, Ntx, Ntt, x = _fields(s, j, length, velocity, acceleration, n)
     o = jnp.outer
     return (o(N, N), o(Nx, N), o(N, Nt), o(Nx, Nx), o(Nx, Nt), o(N, Ntt), o(N, Ntx),
-            N, Nx, o(N, Nxx), x * Nx)
+            N, Nx, o(N, Nxx), x * Nx, o(Nx, Ntx), o(Nx, Nxx))
 
 
 def element_integrals(j, length, velocity, acceleration, n: int, order: int = 3) -> Integrals:
-    """A1-A15 of element ``j`` (0-based, may be an array under ``vmap``) of ``n`` elements.
+    """A1-A17 of element ``j`` (0-based, may be an array under ``vmap``) of ``n`` elements.
 
     ``order``-point Gauss-Legendre quadrature (3 is exact). dx = (l/n) ds.
     """
     pts, wts = gauss_legendre(order)
     vals = jax.vmap(lambda s: _integrands(s, j, length, velocity, acceleration, n))(pts)
     jac = length / n
-    A1, A2, A3, A4, A5, A6, A7, A8, A9, A14, A15 = (jnp.tensordot(wts, v, axes=1) * jac for v in vals)
+    A1, A2, A3, A4, A5, A6, A7, A8, A9, A14, A15, A16, A17 = (jnp.tensordot(wts, v, axes=1) * jac for v in vals)
     # Point values at the lower end x = l (s = 1 of the last element; delta_j selects it).
     N, Nx, _, Nt, _, _, _ = _fields(jnp.float64(1.0), j, length, velocity, acceleration, n)
     return Integrals(A1, A2, A3, A4, A5, A6, A7, A8, A9, N, jnp.outer(N, N), jnp.outer(N, Nt),
-                     jnp.outer(N, Nx), A14, A15)
+                     jnp.outer(N, Nx), A14, A15, A16, A17)
 
 
 def all_integrals(length, velocity, acceleration, n: int, order: int = 3) -> Integrals:
-    """A1-A15 of all ``n`` elements, each field with a leading element axis ``(n, ...)``."""
+    """A1-A17 of all ``n`` elements, each field with a leading element axis ``(n, ...)``."""
     js = jnp.arange(n, dtype=jnp.float64)
     return jax.vmap(lambda j: element_integrals(j, length, velocity, acceleration, n, order))(js)
 
@@ -107,8 +119,9 @@ def _block(uu, uth, thu, thth):
     return jnp.block([[uu, uth], [thu, thth]])
 
 
-def element_matrices(A: Integrals, delta, rope, length, velocity, acceleration, m_c, g, k_ropes) -> ElementMatrices:
-    """Element matrices of one rope and one element, exactly as MODEL.md section 3.
+def element_matrices(A: Integrals, delta, rope, length, velocity, acceleration, m_c, g, k_ropes,
+                     formulation: str = "paper") -> ElementMatrices:
+    """Element matrices of one rope and one element in ``formulation`` ("paper" or "consistent").
 
     Linear in the integrals ``A``: given integrals already assembled over a rope's nodes
     (``(N, N)``, with the point values at x = l placed at the last node and ``delta = 1``) it
@@ -117,6 +130,24 @@ def element_matrices(A: Integrals, delta, rope, length, velocity, acceleration, 
     ``rope`` is a dict of this rope's scalars (rho, J, Qa, Qb, Qc, Qd, zeta_u, zeta_th);
     ``delta`` is 1.0 for the last element and 0.0 otherwise (the paper's kappa).
     """
+    if formulation == "paper":
+        return _paper_matrices(A, delta, rope, length, velocity, acceleration, m_c, g, k_ropes)
+    if formulation == "consistent":
+        return _consistent_matrices(A, rope, length, velocity, acceleration, m_c, g, k_ropes)
+    raise ValueError(f"formulation = {formulation!r} is invalid; it must be one of {FORMULATIONS}")
+
+
+def _static_loads(A, rho, length, acceleration, m_c, g, k_ropes, Qc, Qa):
+    """Loads shared by both formulations: gravity, the frame's acceleration and the static
+    tension T_c = rho g (l - x) + m_c g / k (eq. 4) and torque M_c = T_c Qc / Qa (eq. 5),
+    i.e. ∫N^T rho (g - a) - ∫N_x^T T_c and -∫N_x^T M_c."""
+    l, a = length, acceleration
+    tension = (rho * g * l + m_c * g / k_ropes) * A.A9 - rho * g * A.A15  # ∫N_x^T T_c
+    return rho * (g - a) * A.A8 - tension, -tension * Qc / Qa
+
+
+def _paper_matrices(A, delta, rope, length, velocity, acceleration, m_c, g, k_ropes):
+    """The Appendix (A1) verbatim (MODEL.md section 3)."""
     l, v, a = length, velocity, acceleration
     rho, J, Qa, Qb, Qc, Qd = (rope[k] for k in ("rho", "J", "Qa", "Qb", "Qc", "Qd"))
     zu, zt = rope["zeta_u"], rope["zeta_th"]
@@ -125,27 +156,58 @@ def element_matrices(A: Integrals, delta, rope, length, velocity, acceleration, 
     c_kin = 2 * A.A3 + 2 * v * A2T - v * A.A2 + delta * v * A.A11
     k_kin = (A.A6 + 2 * v * A.A7 + a * A2T + v**2 * A.A14 - v**2 * A.A4 - v * A.A5
              + delta * (v * A.A12 + v**2 * A.A13))
+    f_u, f_th = _static_loads(A, rho, l, a, m_c, g, k_ropes, Qc, Qa)
+    f_u = f_u + rho * v**2 * A.A9 - delta * rho * v**2 * A.A10
 
-    m_u = rho * A.A1
     c_u = rho * c_kin + zu * Qa * A2T
     k_u = rho * k_kin + Qa * A.A4 + zu * Qa * A.A7
-    f_u = (rho * v**2 * A.A9 + rho * (g - a) * A.A8 - (rho * g * l + m_c * g / k_ropes) * A.A9
-           + rho * g * A.A15 - delta * rho * v**2 * A.A10)
-
-    m_th = J * A.A1
     c_th = J * c_kin + zt * Qd * A2T
     k_th = J * k_kin + Qd * A.A4 + zt * Qd * A.A7  # [erratum] A14, not the printed A20
-    f_th = (-(m_c / k_ropes + rho * l) * g * A.A9 + rho * g * A.A15) * Qc / Qa
 
     k_sym = 0.5 * (Qb + Qc) * A.A4
     c = _block(c_u, zu * Qb * A2T, zt * Qc * A2T, c_th)
     k = _block(k_u, k_sym + zu * Qb * A.A7, k_sym + zt * Qc * A.A7, k_th)
+    return _assembled(rho, J, A, c, k, f_u, f_th)
+
+
+def _consistent_matrices(A, rope, length, velocity, acceleration, m_c, g, k_ropes):
+    """Galerkin projection of rho D2u/Dt2 = d/dx(T_d + zeta_u (Qa D eps/Dt + Qb D phi/Dt)) and
+    J D2theta/Dt2 = d/dx(M_d + zeta_th (Qc D eps/Dt + Qd D phi/Dt)) (docs/formulation.md).
+
+    D2u/Dt2 = N q'' + 2 (N_t + v N_x) q' + (N_tt + 2 v N_tx + a N_x + v^2 N_xx) q, so the
+    kinetic blocks are c = 2 A3 + 2 v A2^T, k = A6 + 2 v A7 + a A2^T + v^2 A14 (times rho or J).
+    The material strain rate D eps/Dt = N_x q' + (N_tx + v N_xx) q gives the damping blocks
+    zeta Q A4 (in c) and zeta Q (A16 + v A17) (in k). The constitutive law is eqs. (6)-(7) as
+    printed: T_d = Qa eps + Qb phi, M_d = Qc eps + Qd phi (not symmetric when Qb != Qc).
+    x = l is a material point (the rope end), so there are no boundary (delta_j) terms.
+    """
+    l, v, a = length, velocity, acceleration
+    rho, J, Qa, Qb, Qc, Qd = (rope[k] for k in ("rho", "J", "Qa", "Qb", "Qc", "Qd"))
+    zu, zt = rope["zeta_u"], rope["zeta_th"]
+    c_kin = 2 * A.A3 + 2 * v * A.A2.T
+    k_kin = A.A6 + 2 * v * A.A7 + a * A.A2.T + v**2 * A.A14
+    rate = A.A16 + v * A.A17  # ∫N_x^T (N_tx + v N_xx): the q part of D eps / Dt
+    f_u, f_th = _static_loads(A, rho, l, a, m_c, g, k_ropes, Qc, Qa)
+
+    def stress(Q, zeta):
+        """Elastic + Kelvin-Voigt blocks of one stiffness coefficient Q: (c, k)."""
+        return zeta * Q * A.A4, Q * A.A4 + zeta * Q * rate
+
+    (cuu, kuu), (cut, kut) = stress(Qa, zu), stress(Qb, zu)
+    (ctu, ktu), (ctt, ktt) = stress(Qc, zt), stress(Qd, zt)
+    c = _block(rho * c_kin + cuu, cut, ctu, J * c_kin + ctt)
+    k = _block(rho * k_kin + kuu, kut, ktu, J * k_kin + ktt)
+    return _assembled(rho, J, A, c, k, f_u, f_th)
+
+
+def _assembled(rho, J, A, c, k, f_u, f_th):
+    m_u = rho * A.A1
     z = jnp.zeros_like(m_u)
-    m = _block(m_u, z, z, m_th)
-    return ElementMatrices(m, c, k, jnp.concatenate([f_u, f_th]))
+    return ElementMatrices(_block(m_u, z, z, J * A.A1), c, k, jnp.concatenate([f_u, f_th]))
 
 
-def rope_element_matrices(params, length, velocity, acceleration, n: int) -> ElementMatrices:
+def rope_element_matrices(params, length, velocity, acceleration, n: int,
+                          formulation: str = "paper") -> ElementMatrices:
     """Element matrices of every rope and element: fields of shape ``(k, n, 6, 6)`` / ``(k, n, 6)``.
 
     The integrals are shared by all ropes; the matrices are vmapped over elements and ropes.
@@ -159,6 +221,7 @@ def rope_element_matrices(params, length, velocity, acceleration, n: int) -> Ele
 
     def one(rope):
         return jax.vmap(lambda Aj, dj: element_matrices(Aj, dj, rope, length, velocity, acceleration,
-                                                        params.m_c, params.g, k))(A, delta)
+                                                        params.m_c, params.g, k,
+                                                        formulation))(A, delta)
 
     return jax.vmap(one)(ropes)

@@ -1,14 +1,78 @@
-"""Newmark-beta time stepping of the constrained system (MODEL.md sections 4-5).
+"""Newmark-beta and generalized-alpha time stepping of the constrained system (MODEL.md sections 4-5).
 
 The equations M Q'' + C Q' + K Q = F + G^T lambda, G Q = b(t) are enforced at t_{n+1}
 with the matrices at t_{n+1}; positions satisfy the constraints exactly at every step.
+
+Generalized-alpha (Chung & Hulbert 1993) is used in the form of Arnold & Bruls (2007,
+Multibody Syst. Dyn. 18:185): besides the true acceleration A_n = Q''(t_n), which satisfies
+the equation of motion at t_n, the step carries the algorithmic acceleration a_n of the
+Newmark-type updates
+
+    Q_{n+1} = Q_n + dt V_n + dt^2 ((1/2 - beta) a_n + beta a_{n+1})
+    V_{n+1} = V_n + dt ((1 - gamma) a_n + gamma a_{n+1})
+    (1 - alpha_m) a_{n+1} + alpha_m a_n = (1 - alpha_f) A_{n+1} + alpha_f A_n.
+
+For a linear system with constant matrices this is exactly Chung-Hulbert's scheme, whose
+equation of motion is balanced at the intermediate point, M [(1 - alpha_m) a_{n+1} + alpha_m a_n]
++ C [(1 - alpha_f) V_{n+1} + alpha_f V_n] + K [...] = F + G^T lambda (same amplification matrix,
+spectral radius rho_inf at infinity); for time-varying matrices and loads it stays second
+order, lambda is the physical multiplier at t_{n+1}, and with alpha_m = alpha_f (rho_inf = 1)
+it reproduces average-acceleration Newmark to round-off (a_n = A_n). Eliminating a_{n+1}
+gives the Newmark step for A_{n+1} with shifted predictors and the effective constants
+beta' = beta (1 - alpha_f) / (1 - alpha_m), gamma' = gamma (1 - alpha_f) / (1 - alpha_m): the
+same KKT system (M + gamma' dt C + beta' dt^2 K) A - G^T lambda = ..., solved by
+:func:`jaxhoist.constraints.solve_kkt`.
 """
 from __future__ import annotations
 
-import jax.numpy as jnp
+from typing import NamedTuple
 
-from .assembly import combine
+from .assembly import Blocks, combine
 from .constraints import solve_kkt
+
+
+class Coefficients(NamedTuple):
+    """Integrator constants; Newmark-beta is alpha_m = alpha_f = 0."""
+
+    alpha_m: float
+    alpha_f: float
+    beta: float
+    gamma: float
+
+    @property
+    def is_newmark(self) -> bool:
+        return self.alpha_m == 0 and self.alpha_f == 0
+
+    @property
+    def beta_eff(self) -> float:
+        """beta' = beta (1 - alpha_f) / (1 - alpha_m): Q_{n+1} = Qp' + beta' dt^2 A_{n+1}."""
+        return self.beta * ((1.0 - self.alpha_f) / (1.0 - self.alpha_m))
+
+    @property
+    def gamma_eff(self) -> float:
+        """gamma' = gamma (1 - alpha_f) / (1 - alpha_m): V_{n+1} = Vp' + gamma' dt A_{n+1}."""
+        return self.gamma * ((1.0 - self.alpha_f) / (1.0 - self.alpha_m))
+
+
+def newmark_coefficients(beta: float = 0.25, gamma: float = 0.5) -> Coefficients:
+    """Newmark-beta (default: average acceleration, unconditionally stable, no dissipation)."""
+    return Coefficients(0.0, 0.0, float(beta), float(gamma))
+
+
+def alpha_coefficients(rho_inf: float) -> Coefficients:
+    """Chung-Hulbert (1993) generalized-alpha constants for a spectral radius ``rho_inf`` in [0, 1] at infinity.
+
+    alpha_m = (2 rho - 1) / (rho + 1), alpha_f = rho / (rho + 1), gamma = 1/2 - alpha_m + alpha_f,
+    beta = (1 - alpha_m + alpha_f)^2 / 4: second order, unconditionally stable, with the
+    high-frequency dissipation maximised for the given low-frequency one. rho_inf = 1 is
+    average-acceleration Newmark (alpha_m = alpha_f = 1/2, beta = 1/4, gamma = 1/2).
+    """
+    rho = float(rho_inf)
+    if not 0.0 <= rho <= 1.0:
+        raise ValueError(f"rho_inf = {rho_inf!r} must be in [0, 1]")
+    am = (2.0 * rho - 1.0) / (rho + 1.0)
+    af = rho / (rho + 1.0)
+    return Coefficients(am, af, 0.25 * (1.0 - am + af) ** 2, 0.5 - am + af)
 
 
 def predict(Q, V, A, dt, beta, gamma):
@@ -23,9 +87,41 @@ def correct(Qp, Vp, A, dt, beta, gamma):
     return Qp + beta * dt**2 * A, Vp + gamma * dt * A
 
 
+def alpha_predict(Q, V, A, A_alg, dt, co: Coefficients):
+    """Predictors Qp', Vp' with Q_{n+1} = Qp' + beta' dt^2 A_{n+1}, V_{n+1} = Vp' + gamma' dt A_{n+1}.
+
+    ``A``: true acceleration at t_n, ``A_alg``: algorithmic acceleration a_n. Use with
+    :func:`step_acceleration` and :func:`correct` at ``co.beta_eff``, ``co.gamma_eff``.
+    Newmark (alpha_m = alpha_f = 0) is :func:`predict` exactly.
+    """
+    Qp, Vp = predict(Q, V, A_alg, dt, co.beta, co.gamma)
+    if co.is_newmark:
+        return Qp, Vp
+    h = (co.alpha_f * A - co.alpha_m * A_alg) / (1.0 - co.alpha_m)  # a_{n+1} = h + (1-af)/(1-am) A_{n+1}
+    return Qp + co.beta * dt**2 * h, Vp + co.gamma * dt * h
+
+
+def algorithmic_acceleration(A, A_alg, A1, co: Coefficients):
+    """a_{n+1} from (1 - alpha_m) a_{n+1} + alpha_m a_n = (1 - alpha_f) A_{n+1} + alpha_f A_n."""
+    if co.is_newmark:
+        return A1
+    # The form of alpha_predict's shift h: with alpha_m = alpha_f and a_n = A_n it is A1 exactly.
+    h = (co.alpha_f * A - co.alpha_m * A_alg) / (1.0 - co.alpha_m)
+    return h + ((1.0 - co.alpha_f) / (1.0 - co.alpha_m)) * A1
+
+
 def compliance(stiffness, dt, beta):
-    """Row compliance 1 / (s beta dt^2) that turns a blended row into a link of stiffness s."""
+    """Row compliance 1 / (s beta dt^2) that turns a blended row into a link of stiffness s.
+
+    ``beta`` is the effective beta' of the step (beta itself for Newmark).
+    """
     return 1.0 / (stiffness * beta * dt**2)
+
+
+def _combine(*terms):
+    if isinstance(terms[0][1], Blocks):
+        return combine(*terms)
+    return sum(c * B for c, B in terms)  # dense matrices (small reference systems, tests)
 
 
 def step_acceleration(system, G, b, weights, comp, Qp, Vp, dt, beta, gamma):
@@ -33,10 +129,26 @@ def step_acceleration(system, G, b, weights, comp, Qp, Vp, dt, beta, gamma):
 
         (M + gamma dt C + beta dt^2 K) A - G^T lambda = F - C Vp - K Qp
         blended rows:  G (Qp + beta dt^2 A) = b
+
+    For generalized-alpha pass the predictors of :func:`alpha_predict` and beta', gamma'.
+    ``system`` = (M, C, K, F) with ``Blocks`` (structured solve) or dense matrices.
     """
     M, C, K, F = system
-    Keff = combine((1.0, M), (gamma * dt, C), (beta * dt**2, K))
+    Keff = _combine((1.0, M), (gamma * dt, C), (beta * dt**2, K))
     return solve_kkt(Keff, F - C @ Vp - K @ Qp, G, weights, comp, (b - G @ Qp) / (beta * dt**2))
+
+
+def step(system, G, b, weights, comp, Q, V, A, A_alg, dt, co: Coefficients):
+    """One constrained step t_n -> t_{n+1} with the matrices and b at t_{n+1}.
+
+    Returns Q_{n+1}, V_{n+1}, A_{n+1} (true acceleration), a_{n+1} (algorithmic) and
+    lambda_{n+1} (physical multipliers at t_{n+1}). ``comp`` must be built with ``co.beta_eff``.
+    """
+    be, ge = co.beta_eff, co.gamma_eff
+    Qp, Vp = alpha_predict(Q, V, A, A_alg, dt, co)
+    A1, lam = step_acceleration(system, G, b, weights, comp, Qp, Vp, dt, be, ge)
+    Q1, V1 = correct(Qp, Vp, A1, dt, be, ge)
+    return Q1, V1, A1, algorithmic_acceleration(A, A_alg, A1, co), lam
 
 
 def consistent_acceleration(system, G, b, ddb, weights, comp, Q, V, dt, beta):
@@ -44,7 +156,8 @@ def consistent_acceleration(system, G, b, ddb, weights, comp, Q, V, dt, beta):
 
     Exact rows use G A = d2b/dt2. A compliant row (0 < w < 1) uses the same implicit form
     as the step with Qp = Q, i.e. the link force at Q plus O(beta dt^2) of its rate: this
-    keeps one code path and is exact for the 0/1 masks of "hard" and "off".
+    keeps one code path and is exact for the 0/1 masks of "hard" and "off". ``beta``: the
+    step's effective beta'. A restart also sets the algorithmic acceleration to this A.
     """
     M, C, K, F = system
     return solve_kkt(M, F - C @ V - K @ Q, G, weights, comp, ddb - (G @ Q - b) / (beta * dt**2))

@@ -157,9 +157,32 @@ def resonances(track: ModeTrack, excitation_hz, orders: int = 2):
     return sorted(found, key=lambda r: r["time_s"])
 
 
-def _episodes(flags):
-    d = np.diff(np.concatenate([[0], flags.astype(int), [0]]))
-    return int((d == 1).sum())
+def slack_intervals(t, slack):
+    """``[(start, end), ...]`` [s] of each slack episode of one rope (``t``, ``slack`` ``(steps,)``)."""
+    d = np.diff(np.concatenate([[0], np.asarray(slack).astype(int), [0]]))
+    starts, ends = np.where(d == 1)[0], np.where(d == -1)[0] - 1
+    return [(round(float(t[a]), 6), round(float(t[b]), 6)) for a, b in zip(starts, ends)]
+
+
+def claims(res: Result, summary: list) -> dict:
+    """The paper's claims on Figures 5-7 (MODEL.md section 8), each True/False, for the three
+    cases of :data:`PAPER_XI` (``res`` batched ``(3, steps, ...)``, ``summary`` from :func:`summarize`)."""
+    s05, s10, s15 = summary
+    t = np.asarray(res.t[0])
+    rising = []
+    for c in range(3):
+        Mt = np.asarray(res.torque_top[c])[t > 20.0]
+        rising += [Mt[-1, i] > 1.3 * Mt[: len(Mt) // 10, i].mean() for i in range(Mt.shape[1])]
+    diffs = [c["peak_tension_difference_N"] for c in summary]
+    return {
+        "xi = 0.0005 keeps both ropes tight": max(s05["slack_fraction"]) == 0.0,
+        "xi = 0.001: rope 2 tension intermittent (reaches zero)": s10["slack_episodes"][1] >= 1,
+        "xi = 0.001: rope 2 near zero for long stretches (slack > 20 % of the time)": s10["slack_fraction"][1] > 0.2,
+        "xi = 0.0015 slackens rope 2": s15["slack_fraction"][1] > 0.1,
+        "xi = 0.0015: rope 1 peaks above 200 kN": s15["tension_bottom_max_N"][0] > 200e3,
+        "tension difference grows with xi": bool(diffs[0] < diffs[1] < diffs[2]),
+        "top torques of both ropes keep rising with l": bool(all(rising)),
+    }
 
 
 def summarize(res: Result, xis, reson) -> list:
@@ -171,13 +194,15 @@ def summarize(res: Result, xis, reson) -> list:
         late = t >= SETTLE
         slack = np.asarray(res.slack[c])
         Mt = np.asarray(res.torque_top[c])
+        intervals = [slack_intervals(t, slack[:, i]) for i in range(slack.shape[1])]
         out.append({
             "xi": float(xi),
             "tension_bottom_min_N": T[late].min(axis=0).tolist(),
             "tension_bottom_max_N": T[late].max(axis=0).tolist(),
             "peak_tension_difference_N": float(np.abs(T[late, 0] - T[late, 1]).max()),
             "slack_fraction": slack.mean(axis=0).tolist(),
-            "slack_episodes": [_episodes(slack[:, i]) for i in range(slack.shape[1])],
+            "slack_intervals_s": intervals,
+            "slack_episodes": [len(x) for x in intervals],
             "torque_top_start_Nm": Mt[0].tolist(),
             "torque_top_end_Nm": Mt[-1].tolist(),
             "resonance_times_s": [r["time_s"] for r in reson],

@@ -16,11 +16,15 @@ from . import constraints as cons
 from ._pytree import is_concrete
 from .assembly import Layout, assemble, integral_basis
 from .deviation import DriveDeviation
-from .newmark import compliance, consistent_acceleration, correct, predict, step_acceleration
+from .elements import FORMULATIONS
+from .newmark import (Coefficients, algorithmic_acceleration, alpha_coefficients, alpha_predict, compliance,
+                      consistent_acceleration, correct, newmark_coefficients, step_acceleration)
 from .params import HoistParams
 
 SLACK_MODES = ("hard", "smooth", "off")
 INITIAL_STATES = ("static", "zero")
+INTEGRATORS = ("newmark", "generalized_alpha")
+RECORD_MODES = ("point", "mean")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,8 +39,26 @@ class SolverConfig:
     element) = temperature * (m_c g / k) (l / n) / Qa; the contact force is
     (m_c g / k) exp(-gap / delta). Smaller is closer to "hard" (and stiffer).
     contact_iterations: Newton iterations per step on the smooth contact law.
-    beta, gamma: Newmark parameters (default average acceleration 1/4, 1/2).
+    beta, gamma: Newmark parameters (default average acceleration 1/4, 1/2); used by
+    integrator "newmark" only.
+    integrator: "newmark" (Newmark-beta with beta, gamma; the default) or "generalized_alpha"
+    (Chung-Hulbert 1993, second order with high-frequency dissipation set by rho_inf; its
+    alpha_m = (2 rho - 1)/(rho + 1), alpha_f = rho/(rho + 1), gamma = 1/2 - alpha_m + alpha_f,
+    beta = (1 - alpha_m + alpha_f)^2 / 4 override beta and gamma; see jaxhoist.newmark). Both
+    use the matrices at t_{n+1} and enforce the constraints exactly at t_{n+1}.
+    rho_inf [-]: spectral radius at infinity of "generalized_alpha", in [0, 1]: 1 is
+    average-acceleration Newmark (no dissipation, reproduced to round-off), smaller damps the
+    unresolved high-frequency modes more (0: annihilated in one step) at slightly more
+    low-frequency error.
+    record: "point" (each sample is the state at that step) or "mean" (each sample after t = 0
+    is the mean over the record_every steps t_{j-r+1} .. t_j of the interval ending at its time
+    t_j: a box filter against aliasing of unresolved modes; t and length stay those of t_j
+    (length: mean), slack = any step slack, valid = all steps valid, constraint_residual =
+    the interval's maximum; the t = 0 sample is the initial state).
     initial: "static" (static equilibrium at t = 0) or "zero" (the paper's literal Q = 0).
+    formulation: "paper" (the Appendix matrices verbatim, MODEL.md section 3) or "consistent"
+    (Galerkin weak form of the strong form with Kelvin-Voigt damping on the material strain
+    rate, docs/formulation.md). Conveyance, constraints, slack and time stepping are shared.
     """
 
     n_elements: int = 5
@@ -49,6 +71,10 @@ class SolverConfig:
     beta: float = 0.25
     gamma: float = 0.5
     initial: str = "static"
+    formulation: str = "paper"
+    integrator: str = "newmark"
+    rho_inf: float = 1.0
+    record: str = "point"
 
     def __post_init__(self):
         def bad(name, rule):
@@ -74,6 +100,15 @@ class SolverConfig:
             bad("gamma", "in (0, 1]")
         if self.initial not in INITIAL_STATES:
             bad("initial", f"one of {INITIAL_STATES}")
+        if self.formulation not in FORMULATIONS:
+            bad("formulation", f"one of {FORMULATIONS}")
+        if self.integrator not in INTEGRATORS:
+            bad("integrator", f"one of {INTEGRATORS}")
+        if not (isinstance(self.rho_inf, (int, float, np.floating, np.integer)) and not isinstance(self.rho_inf, bool)
+                and 0.0 <= self.rho_inf <= 1.0):
+            bad("rho_inf", "a number in [0, 1]")
+        if self.record not in RECORD_MODES:
+            bad("record", f"one of {RECORD_MODES}")
 
     def replace(self, **changes) -> "SolverConfig":
         return dataclasses.replace(self, **changes)
@@ -87,6 +122,13 @@ def _is_pos(x):
     return isinstance(x, (int, float, np.floating, np.integer)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
 
 
+def coefficients(cfg: SolverConfig) -> Coefficients:
+    """The integrator constants of ``cfg`` (alpha_m, alpha_f, beta, gamma; beta_eff, gamma_eff)."""
+    if cfg.integrator == "generalized_alpha":
+        return alpha_coefficients(cfg.rho_inf)
+    return newmark_coefficients(cfg.beta, cfg.gamma)
+
+
 class Result(NamedTuple):
     """Recorded response; ``steps`` = recorded samples (t = 0 included). SI units.
 
@@ -96,7 +138,9 @@ class Result(NamedTuple):
     torque_bottom, torque_top: ``(steps, k)`` [N m], likewise (eqs. 5, 7; reaction at x = 0).
     conveyance_disp: ``(steps, 3)`` u_c [m], theta_c [rad], phi_c [rad] (dynamic, from the
       static state); conveyance_acc: their second derivatives [m/s^2, rad/s^2]. d2u_c/dt2 is
-      relative to the hoisting motion: the absolute acceleration is a(t) + d2u_c/dt2.
+      relative to the hoisting motion: the absolute acceleration is a(t) + d2u_c/dt2. These
+      are the true accelerations (the equation of motion holds at t with them), also under
+      "generalized_alpha", whose algorithmic acceleration is carried separately (State.A_alg).
     slack: ``(steps, k)`` bool, attachment inactive (mask < 1/2). mask: ``(steps, k)``.
     deviation: ``(steps, k)`` [m] upper-end displacement e_i(t).
     constraint_residual: ``(steps,)`` max |G Q - b| over the active rows [m or rad].
@@ -132,7 +176,11 @@ class Result(NamedTuple):
 
 
 class State(NamedTuple):
-    """Scan carry: step index, Q, Q', Q'' ``(D,)``, multipliers ``(4k,)``, mask ``(k,)``."""
+    """Scan carry: step index, Q, Q', Q'' ``(D,)``, multipliers ``(4k,)``, mask ``(k,)``.
+
+    A is the true acceleration Q''(t_n); A_alg the algorithmic acceleration a_n of the
+    generalized-alpha updates (jaxhoist.newmark), equal to A for Newmark and after restarts.
+    """
 
     i: jnp.ndarray
     Q: jnp.ndarray
@@ -140,6 +188,7 @@ class State(NamedTuple):
     A: jnp.ndarray
     lam: jnp.ndarray
     mask: jnp.ndarray
+    A_alg: jnp.ndarray
 
 
 class _Frame(NamedTuple):
@@ -153,11 +202,27 @@ class _Frame(NamedTuple):
 
 
 class _Ctx(NamedTuple):
-    """Per-run constants: DOF layout (static), constraint matrix G, integral basis."""
+    """Per-run constants: DOF layout (static), constraint matrix G, integral basis, and the
+    name of the vmapped batch axis when the run is one design of a batch (static, or None)."""
 
     layout: Layout
     G: jnp.ndarray
     basis: dict
+    batch_axis: Optional[str] = None
+
+
+def _any_design(pred, ctx: _Ctx):
+    """Predicate for a ``lax.cond`` whose branch is rarely needed (restarts, impacts).
+
+    Under ``vmap`` a batched predicate turns the cond into a select that evaluates the
+    rare branch at every step for every design. Inside a batch with a named axis
+    (``ctx.batch_axis``, as ``jaxhoist.sweep`` runs it) the predicate becomes "any design
+    needs it" (a ``psum`` over the axis: unbatched), so the cond stays a branch; the branch
+    itself then applies per design with ``where`` on ``pred``.
+    """
+    if ctx.batch_axis is None:
+        return pred
+    return jax.lax.psum(pred.astype(jnp.int32), ctx.batch_axis) > 0
 
 
 def _frame(params, profile, dev, cfg, ctx, t, side):
@@ -165,9 +230,9 @@ def _frame(params, profile, dev, cfg, ctx, t, side):
     l, v, a = profile.kinematics(t, side)
     e, de, dde = dev.displacement(l, v, a, profile.l0, params.R)
     stiff = cons.link_stiffness(params, l, cfg.n_elements)
-    comp = jnp.concatenate([jnp.ones(2 * params.n_ropes), compliance(stiff, cfg.dt, cfg.beta),
+    comp = jnp.concatenate([jnp.ones(2 * params.n_ropes), compliance(stiff, cfg.dt, coefficients(cfg).beta_eff),
                             jnp.ones(params.n_ropes)])
-    return _Frame(l, assemble(params, l, v, a, cfg.n_elements, ctx.basis), cons.rhs(e), cons.rhs(de),
+    return _Frame(l, assemble(params, l, v, a, cfg.n_elements, ctx.basis, cfg.formulation), cons.rhs(e), cons.rhs(de),
                   cons.rhs(dde), e, comp)
 
 
@@ -229,8 +294,10 @@ def _smooth_step(params, cfg, ctx, fr, Qp, Vp):
     Each iteration linearises lambda(g) about the current gaps g_j: the attachment row reads
     lambda + kappa G A = lambda_j (1 + (g_j - g_p) / delta), kappa = lambda_j beta dt^2 / delta,
     written as a blended row with weight kappa / (1 + kappa) (0 when the rope is slack).
+    beta, gamma are the effective beta', gamma' (Qp, Vp: the predictors of alpha_predict).
     """
-    k, dt, beta = layout.k, cfg.dt, cfg.beta
+    co = coefficients(cfg)
+    k, dt, beta, gamma = layout.k, cfg.dt, co.beta_eff, co.gamma_eff
     att = slice(2 * k, 3 * k)
     delta = _contact_length(params, cfg, fr.length)
     g_p = (G @ Qp)[att]
@@ -240,7 +307,7 @@ def _smooth_step(params, cfg, ctx, fr, Qp, Vp):
         kappa = _contact_force(params, cfg, fr.length, g_j) * beta * dt**2 / delta
         w = jnp.concatenate([one, one, kappa / (1 + kappa), one])
         target = fr.b.at[att].set(g_j + delta)
-        A, lam = step_acceleration(fr.system, G, target, w, jnp.ones(4 * k), Qp, Vp, dt, beta, cfg.gamma)
+        A, lam = step_acceleration(fr.system, G, target, w, jnp.ones(4 * k), Qp, Vp, dt, beta, gamma)
         return g_p + beta * dt**2 * (G @ A)[att], (A, lam)
 
     _, (A, lam) = jax.lax.scan(newton, g_p, None, length=cfg.contact_iterations)
@@ -257,22 +324,25 @@ def _consistent(params, cfg, ctx, fr, Q, V, mask):
         force = _contact_force(params, cfg, fr.length, _gaps(G, Q, k))
         system = system._replace(F=system.F + G[2 * k:3 * k].T @ force)
         w = cons.row_weights(jnp.zeros_like(mask))
-    return consistent_acceleration(system, G, fr.b, fr.ddb, w, fr.comp, Q, V, cfg.dt, cfg.beta)
+    return consistent_acceleration(system, G, fr.b, fr.ddb, w, fr.comp, Q, V, cfg.dt, coefficients(cfg).beta_eff)
 
 
 def _step(params, profile, dev, cfg, ctx, state: State) -> State:
     layout, G = ctx.layout, ctx.G
-    """One constrained Newmark step t_n -> t_{n+1}, mask update, impact and restarts."""
-    dt, beta, gamma = cfg.dt, cfg.beta, cfg.gamma
+    """One constrained step t_n -> t_{n+1} (Newmark or generalized-alpha, matrices at t_{n+1}),
+    mask update, impact and restarts."""
+    co = coefficients(cfg)
+    dt, beta, gamma = cfg.dt, co.beta_eff, co.gamma_eff
     t1 = (state.i + 1) * dt
     fr = _frame(params, profile, dev, cfg, ctx, t1, -1)  # left limit: a(t) over this step
-    Qp, Vp = predict(state.Q, state.V, state.A, dt, beta, gamma)
+    Qp, Vp = alpha_predict(state.Q, state.V, state.A, state.A_alg, dt, co)
     if cfg.slack == "smooth":
         A1, lam = _smooth_step(params, cfg, ctx, fr, Qp, Vp)
     else:
         w = cons.row_weights(state.mask)
         A1, lam = step_acceleration(fr.system, G, fr.b, w, fr.comp, Qp, Vp, dt, beta, gamma)
     Q1, V1 = correct(Qp, Vp, A1, dt, beta, gamma)
+    A_alg1 = algorithmic_acceleration(state.A, state.A_alg, A1, co)
 
     mask = _new_mask(params, cfg, layout, G, Q1, state.mask, fr.length)
     w1 = cons.row_weights(mask)
@@ -283,10 +353,10 @@ def _step(params, profile, dev, cfg, ctx, state: State) -> State:
 
         def impact(QV):
             Q, V = QV
-            return (cons.project(fr.system.M, G, w1, Q, fr.b)[0],
-                    cons.project(fr.system.M, G, w1, V, fr.db)[0])
+            return (jnp.where(reattach, cons.project(fr.system.M, G, w1, Q, fr.b)[0], Q),
+                    jnp.where(reattach, cons.project(fr.system.M, G, w1, V, fr.db)[0], V))
 
-        Q1, V1 = jax.lax.cond(reattach, impact, lambda QV: QV, (Q1, V1))
+        Q1, V1 = jax.lax.cond(_any_design(reattach, ctx), impact, lambda QV: QV, (Q1, V1))
         changed = jnp.any(mask != state.mask)
     else:
         changed = jnp.asarray(False)
@@ -297,10 +367,12 @@ def _step(params, profile, dev, cfg, ctx, state: State) -> State:
 
     def restart_fn(_):
         fr_r = _frame(params, profile, dev, cfg, ctx, t1, +1)
-        return _consistent(params, cfg, ctx, fr_r, Q1, V1, mask)
+        A_r, lam_r = _consistent(params, cfg, ctx, fr_r, Q1, V1, mask)
+        # A restart resets the algorithmic acceleration too.
+        return jnp.where(restart, A_r, A1), jnp.where(restart, A_r, A_alg1), jnp.where(restart, lam_r, lam)
 
-    A1, lam = jax.lax.cond(restart, restart_fn, lambda _: (A1, lam), None)
-    return State(state.i + 1, Q1, V1, A1, lam, mask)
+    A1, A_alg1, lam = jax.lax.cond(_any_design(restart, ctx), restart_fn, lambda _: (A1, A_alg1, lam), None)
+    return State(state.i + 1, Q1, V1, A1, lam, mask, A_alg1)
 
 
 def _record(params, profile, dev, cfg, ctx, state: State) -> Result:
@@ -336,18 +408,18 @@ def _initial_state(params, profile, dev, cfg, ctx) -> State:
     if cfg.initial == "static":
         # K(l0, v = 0, a = 0) Q = F(...) + G^T lambda with all constraints exact.
         l0, _, _ = profile.kinematics(0.0)
-        st = assemble(params, l0, 0.0, 0.0, cfg.n_elements, ctx.basis)
+        st = assemble(params, l0, 0.0, 0.0, cfg.n_elements, ctx.basis, cfg.formulation)
         Q, _ = cons.solve_kkt(st.K, st.F, G, w, jnp.ones(4 * k), fr.b)
     else:
         Q, _ = cons.project(fr.system.M, G, w, jnp.zeros(D), fr.b)
     V, _ = cons.project(fr.system.M, G, w, jnp.zeros(D), fr.db)
     A, lam = _consistent(params, cfg, ctx, fr, Q, V, mask)
-    return State(jnp.asarray(0, dtype=jnp.int64), Q, V, A, lam, mask)
+    return State(jnp.asarray(0, dtype=jnp.int64), Q, V, A, lam, mask, A)
 
 
-def _prepare(params, dev, cfg):
+def _prepare(params, dev, cfg, batch_axis=None):
     layout = Layout(params.n_ropes, cfg.n_elements)
-    ctx = _Ctx(layout, cons.matrix(params, layout), integral_basis(cfg.n_elements))
+    ctx = _Ctx(layout, cons.matrix(params, layout), integral_basis(cfg.n_elements), batch_axis)
     return ctx, dev.for_ropes(params.n_ropes)
 
 
@@ -366,22 +438,38 @@ def _segment_length(n: int) -> int:
     return divisors[-1]
 
 
-def _advance_impl(params, profile, dev, cfg, state, n_records):
+def _advance_impl(params, profile, dev, cfg, state, n_records, batch_axis=None):
     """Advance ``n_records`` recording intervals; returns the final state and the records.
 
     Nested, checkpointed scans: segments of ~sqrt(n_records) records, each record being
     ``record_every`` steps. Forward runs are unaffected; reverse-mode differentiation stores
     only the states at segment and record boundaries and recomputes the steps in between,
     so its memory grows like sqrt(number of records) instead of the number of steps.
+    ``batch_axis``: the vmap axis name when this is one design of a batch (see ``_any_design``).
+    With ``cfg.record == "mean"`` the outputs of every step are accumulated inside the
+    (checkpointed) record interval and reduced by :func:`_reduce_interval`.
     """
-    ctx, dev = _prepare(params, dev, cfg)
+    ctx, dev = _prepare(params, dev, cfg, batch_axis)
 
     @jax.checkpoint
     def steps(s):
         return jax.lax.scan(lambda c, _: (_step(params, profile, dev, cfg, ctx, c), None), s, None,
                             length=cfg.record_every)[0]
 
+    @jax.checkpoint
+    def mean_steps(s):
+        def body(carry, _):
+            c, acc = carry
+            c = _step(params, profile, dev, cfg, ctx, c)
+            return (c, _accumulate(acc, _record(params, profile, dev, cfg, ctx, c))), None
+
+        zero = _accumulator(jax.eval_shape(lambda: _record(params, profile, dev, cfg, ctx, s)))
+        (s, acc), _ = jax.lax.scan(body, (s, zero), None, length=cfg.record_every)
+        return s, _reduce_interval(acc, cfg.record_every)
+
     def one_record(s, _):
+        if cfg.record == "mean":
+            return mean_steps(s)
         s = steps(s)
         return s, _record(params, profile, dev, cfg, ctx, s)
 
@@ -397,10 +485,32 @@ def _advance_impl(params, profile, dev, cfg, state, n_records):
 
 _advance = jax.jit(_advance_impl, static_argnames=("cfg", "n_records"))
 
+# How record="mean" reduces each Result field over an interval (all others: the mean).
+_INTERVAL_RULES = {"t": "last", "constraint_residual": "max", "slack": "any", "valid": "all"}
 
-def _run_impl(params, profile, dev, cfg, n_records):
+
+def _accumulator(shapes: Result) -> Result:
+    """The neutral start of :func:`_accumulate` for records of the given shapes."""
+    start = {"any": False, "all": True}
+    return Result(**{name: jnp.full(x.shape, start.get(_INTERVAL_RULES.get(name), 0), x.dtype)
+                     for name, x in shapes._asdict().items()})
+
+
+def _accumulate(acc: Result, rec: Result) -> Result:
+    """Fold one step's record into the interval accumulator (sums, last t, max, any, all)."""
+    ops = {"last": lambda a, r: r, "max": jnp.maximum, "any": jnp.logical_or, "all": jnp.logical_and}
+    return Result(**{name: ops.get(_INTERVAL_RULES.get(name), jnp.add)(a, r)
+                     for name, a, r in zip(Result._fields, acc, rec)})
+
+
+def _reduce_interval(acc: Result, steps: int) -> Result:
+    """Divide the summed fields by the number of steps of the interval."""
+    return Result(**{name: a if name in _INTERVAL_RULES else a / steps for name, a in zip(Result._fields, acc)})
+
+
+def _run_impl(params, profile, dev, cfg, n_records, batch_axis=None):
     state, rec0 = _start_impl(params, profile, dev, cfg)
-    _, recs = _advance_impl(params, profile, dev, cfg, state, n_records)
+    _, recs = _advance_impl(params, profile, dev, cfg, state, n_records, batch_axis)
     return _concat(rec0, recs)
 
 

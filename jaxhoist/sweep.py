@@ -71,13 +71,18 @@ def _take(tree, axes, idx):
                                   is_leaf=lambda x: x is None)
 
 
+_AXIS = "designs"
+
+
 @functools.lru_cache(maxsize=32)
 def _compiled(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices):
     """One compiled, vmapped simulation per (config, length, batch layout, devices): reused
     across chunks and across calls (no re-tracing)."""
     p_axes = jax.tree_util.tree_unflatten(p_tree, p_leaves)
     d_axes = jax.tree_util.tree_unflatten(d_tree, d_leaves)
-    run = jax.vmap(lambda p, prof, d: _run_impl(p, prof, d, config, n_rec), in_axes=(p_axes, None, d_axes))
+    # A named axis lets the rare branches (restarts, impacts) stay branches under vmap.
+    run = jax.vmap(lambda p, prof, d: _run_impl(p, prof, d, config, n_rec, batch_axis=_AXIS),
+                   in_axes=(p_axes, None, d_axes), axis_name=_AXIS)
     if devices:
         mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
         return jax.jit(run, out_shardings=jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))

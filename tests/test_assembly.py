@@ -6,13 +6,15 @@ import jaxhoist as jh
 from jaxhoist.assembly import Layout, assemble, assemble_reference
 
 
+@pytest.mark.parametrize("formulation", ["paper", "consistent"])
 @pytest.mark.parametrize("k,n", [(1, 1), (2, 5), (3, 8)])
-def test_scaled_basis_equals_reference_assembly(k, n):
+def test_scaled_basis_equals_reference_assembly(k, n, formulation):
     p = jh.HoistParams.paper(n_ropes=k)
     rng = np.random.default_rng(k * 10 + n)
     for _ in range(3):
         l, v, a = rng.uniform(30, 1600), rng.uniform(-20, 20), rng.uniform(-2, 2)
-        fast, ref = assemble(p, l, v, a, n), assemble_reference(p, l, v, a, n)
+        fast = assemble(p, l, v, a, n, formulation=formulation)
+        ref = assemble_reference(p, l, v, a, n, formulation)
         for name in "MCK":
             A, B = np.asarray(getattr(fast, name).dense()), np.asarray(getattr(ref, name).dense())
             assert np.abs(A - B).max() <= 1e-14 * np.abs(B).max(), name

@@ -54,3 +54,37 @@ def test_bad_arguments_exit_2_with_one_line(argv, word, tmp_path, monkeypatch):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and word in lines[0], proc.stderr
     assert not (tmp_path / "x.npz").exists()
+
+
+
+def test_simulate_profile_and_integrator_options(tmp_path, capsys, monkeypatch):
+    import sys as _sys
+    sim = _sys.modules["jaxhoist.profiling"]
+    seen = []
+
+    def spy(*args, **kwargs):
+        seen.append(sim_profile(*args, **kwargs))
+        return seen[-1]
+
+    sim_profile = sim._profile
+    monkeypatch.setattr(sim, "_profile", spy)
+    out = tmp_path / "p.npz"
+    argv = ["simulate", "--t-end", "0.2", "--n-elements", "2", "--integrator", "generalized_alpha",
+            "--rho-inf", "0.7", "--record", "mean", "--record-dt", "0.02", "--profile", "--out", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    for word in ("assembly.assemble", "constraints.solve_kkt", "_step", "_record", "steps/s", "compile"):
+        assert word in text, text
+    prof, res = seen[0]
+    us = prof["us_per_call"]
+    assert set(us) == {"assemble", "solve_kkt", "step", "record", "rest"}
+    assert all(us[k] > 0 for k in ("assemble", "solve_kkt", "step", "record")) and us["solve_kkt"] < us["step"]
+    assert prof["fraction_of_step"]["step"] == 1.0 and prof["n_steps"] == 200 and prof["compile_s"] > 0
+    d = np.load(out)
+    solver = json.loads(str(d["meta"]))["case"]["solver"]
+    assert (solver["integrator"], solver["rho_inf"], solver["record"]) == ("generalized_alpha", 0.7, "mean")
+    assert d["t"].shape == (11,)
+    np.testing.assert_array_equal(d["tension_bottom"], np.asarray(res.tension_bottom))  # the profiled run
+    # --rho-inf needs the generalized-alpha integrator.
+    assert main(["simulate", "--rho-inf", "0.5", "--out", str(tmp_path / "x.npz")]) == 2
+    assert "--rho-inf" in capsys.readouterr().err

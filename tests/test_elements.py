@@ -1,4 +1,4 @@
-"""Element integrals A1-A15: closed forms and an independent high-order quadrature."""
+"""Element integrals A1-A17: closed forms and an independent high-order quadrature."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -48,13 +48,14 @@ def _independent(l, v, a, n, j, order=20):
     xa, xb = j * l / n, (j + 1) * l / n
     xs = 0.5 * (xb - xa) * (xg + 1) + xa
     ws = 0.5 * (xb - xa) * wg
-    out = {k: 0.0 for k in ("A1", "A2", "A3", "A4", "A5", "A6", "A7", "A8", "A9", "A14", "A15")}
+    out = {k: 0.0 for k in ("A1", "A2", "A3", "A4", "A5", "A6", "A7", "A8", "A9", "A14", "A15", "A16", "A17")}
     for x, w in zip(xs, ws):
         n0, nx, nt, nxx, ntx, ntt = (np.asarray(f(x, 0.0)) for f in (N, Nx, Nt, Nxx, Ntx, Ntt))
         o = np.outer
         for k, val in (("A1", o(n0, n0)), ("A2", o(nx, n0)), ("A3", o(n0, nt)), ("A4", o(nx, nx)),
                        ("A5", o(nx, nt)), ("A6", o(n0, ntt)), ("A7", o(n0, ntx)), ("A8", n0),
-                       ("A9", nx), ("A14", o(n0, nxx)), ("A15", x * nx)):
+                       ("A9", nx), ("A14", o(n0, nxx)), ("A15", x * nx), ("A16", o(nx, ntx)),
+                       ("A17", o(nx, nxx))):
             out[k] = out[k] + w * val
     n1, nx1, nt1 = (np.asarray(f(xb, 0.0)) for f in (N, Nx, Nt))
     out.update(A10=n1, A11=np.outer(n1, n1), A12=np.outer(n1, nt1), A13=np.outer(n1, nx1))

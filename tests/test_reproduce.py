@@ -97,3 +97,10 @@ def test_reproduce_cli_writes_everything(tmp_path):
     summ = json.loads((tmp_path / "summary.json").read_text())
     assert [c["xi"] for c in summ["cases"]] == list(rp.PAPER_XI)
     assert main(["reproduce", "--out", str(tmp_path), "--dt", "2e-3", "--quiet"]) == 2  # no silent overwrite
+
+
+def test_slack_intervals_of_a_known_series():
+    t = np.arange(10) * 0.5
+    flags = np.array([1, 1, 0, 0, 1, 0, 1, 1, 1, 0], bool)
+    assert rp.slack_intervals(t, flags) == [(0.0, 0.5), (2.0, 2.0), (3.0, 4.0)]
+    assert rp.slack_intervals(t, np.zeros(10, bool)) == []

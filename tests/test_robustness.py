@@ -51,6 +51,7 @@ API_CASES = [
     (jh.SolverConfig, dict(slack="loose"), "slack"),
     (jh.SolverConfig, dict(beta=0.7), "beta"),
     (jh.SolverConfig, dict(temperature=0.0), "temperature"),
+    (jh.SolverConfig, dict(formulation="exact"), "formulation"),
 ]
 
 
@@ -76,6 +77,7 @@ CLI_CASES = [
     (["sweep", "--out", "x.npz"], "grid"),
     (["tolerance", "--limit", "2", "--out", "x.json"], "limit"),
     (["frequencies", "--count", "0", "--out", "x.npz"], "count"),
+    (["simulate", "--config", "bad_form.toml", "--out", "x.npz"], "formulation"),
 ]
 
 
@@ -85,6 +87,7 @@ def test_bad_cli_input_exits_2_with_one_line(argv, word, tmp_path, monkeypatch, 
     (tmp_path / "bad_key.toml").write_text("[params]\nrhoo = 11.5\n")
     (tmp_path / "bad_type.toml").write_text('[solver]\nn_elements = "five"\n')
     (tmp_path / "bad_toml.toml").write_text("[params\nrho = \n")
+    (tmp_path / "bad_form.toml").write_text('[solver]\nformulation = "exact"\n')
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and word in err[0], err

@@ -137,3 +137,32 @@ def test_smooth_contact_follows_hard_switching_through_slack():
     assert f_h[1] > 0.2 and abs(f_h[1] - f_s[1]) < 0.01
     T_h, T_s = np.asarray(hard.tension_bottom), np.asarray(smooth.tension_bottom)
     assert abs(T_h[:, 0].max() - T_s[:, 0].max()) < 0.01 * T_h[:, 0].max()
+
+
+def test_interval_mean_recording():
+    # record="mean": each sample after t = 0 is the mean of the record_every steps ending at it.
+    cfg = jh.SolverConfig(t_end=0.2, n_elements=3, record_every=1)
+    dev = jh.DriveDeviation.paper(xi=5e-4)
+    point = jh.simulate(P, PROFILE, dev, cfg)
+    mean = jh.simulate(P, PROFILE, dev, cfg.replace(record="mean", record_every=10))
+    assert np.asarray(mean.t).shape == (21,)
+    np.testing.assert_allclose(np.asarray(mean.t), np.asarray(point.t)[::10], rtol=1e-15)
+    for name in ("length", "tension_bottom", "tension_top", "torque_top", "torque_bottom", "conveyance_disp",
+                 "conveyance_acc", "mask", "deviation"):
+        x = np.asarray(getattr(point, name))
+        m = np.asarray(getattr(mean, name))
+        np.testing.assert_allclose(m[0], x[0], rtol=1e-15, err_msg=name)  # t = 0: the initial state
+        ref = x[1:].reshape((20, 10) + x.shape[1:]).mean(axis=1)
+        np.testing.assert_allclose(m[1:], ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max(), err_msg=name)
+    res = np.asarray(point.constraint_residual)[1:].reshape(20, 10).max(axis=1)
+    np.testing.assert_allclose(np.asarray(mean.constraint_residual)[1:], res, rtol=1e-9, atol=1e-18)
+    # Booleans: slack if any step of the interval was slack, valid only if all steps were.
+    from jaxhoist.simulate import _accumulate, _accumulator, _reduce_interval
+    first = jax.tree_util.tree_map(lambda x: x[:1], point)
+    recs = [first._replace(slack=jnp.asarray(s), valid=jnp.asarray(v))
+            for s, v in (([[False, True]], [True]), ([[False, False]], [False]))]
+    acc = _accumulator(jax.eval_shape(lambda: recs[0]))
+    for r in recs:
+        acc = _accumulate(acc, r)
+    out = _reduce_interval(acc, 2)
+    assert np.asarray(out.slack).tolist() == [[False, True]] and np.asarray(out.valid).tolist() == [False]

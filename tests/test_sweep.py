@@ -17,13 +17,20 @@ CFG = jh.SolverConfig(t_end=2.0, record_every=20)
 
 
 def test_sweep_equals_single_runs_and_chunks():
-    xs = jnp.array([0.0, 4e-4, 8e-4, 1.2e-3, 1.6e-3])
+    # 14 s: design 4 (xi = 1.5e-3) goes slack at 11.9 s and re-tightens at 12.8 s (impacts,
+    # restarts) while the design it is batched with stays tight: per-design branches exercised.
+    cfg = CFG.replace(t_end=14.0, record_every=10)
+    xs = jnp.array([0.0, 4e-4, 8e-4, 1.2e-3, 1.5e-3])
     devs = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(xs)
-    res = jh.sweep(P, PROFILE, devs, CFG, chunk_size=2)  # 3 chunks, the last one padded
-    assert res.tension_bottom.shape == (5, 101, 2)
-    for i in (0, 4):
-        one = jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=float(xs[i])), CFG)
-        np.testing.assert_allclose(np.asarray(res.tension_bottom[i]), np.asarray(one.tension_bottom), rtol=1e-12)
+    res = jh.sweep(P, PROFILE, devs, cfg, chunk_size=2)  # 3 chunks, the last one padded
+    assert res.tension_bottom.shape == (5, 1401, 2)
+    for i in (0, 3, 4):
+        one = jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=float(xs[i])), cfg)
+        np.testing.assert_allclose(np.asarray(res.tension_bottom[i]), np.asarray(one.tension_bottom), rtol=1e-10, atol=1e-6)
+        np.testing.assert_array_equal(np.asarray(res.slack[i]), np.asarray(one.slack))
+    slack = np.asarray(res.slack[:, :, 1])
+    assert slack[4].any() and not slack[3].any()
+    assert (np.diff(slack[4].astype(int)) == -1).any()  # a re-tightening
 
 
 def test_sweep_over_params_leaf():
