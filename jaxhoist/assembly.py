@@ -54,23 +54,52 @@ def _element_dofs(n: int) -> np.ndarray:
 
 
 class Blocks(NamedTuple):
-    """A block-diagonal global matrix: rope blocks ``(k, 2N, 2N)`` and the conveyance ``(3, 3)``.
+    """A block-diagonal global matrix: rope blocks as element matrices and the conveyance.
 
-    Ropes are coupled to each other and to the conveyance only through the constraints, so
-    the unconstrained matrices never need their (mostly zero) dense form in the time loop.
+    ``ropes`` ``(k, n, 6, 6)``: rope i's matrix is the sum of its element matrices (rows and
+    columns in the element's local order u_a, u_b, u_c, theta_a, theta_b, theta_c of its nodes
+    2j, 2j+1, 2j+2); ``conv`` ``(3, 3)``. Ropes are coupled to each other and to the conveyance
+    only through the constraints, and each rope's matrix is banded, so nothing in the time loop
+    forms a dense matrix: products and solves work on the element matrices at O(n) cost.
     """
 
     ropes: jnp.ndarray
     conv: jnp.ndarray
 
+    def rope_dense(self) -> jnp.ndarray:
+        """The assembled rope matrices ``(k, 2N, 2N)`` (FEM scatter; tests and eigenproblems)."""
+        k, n = self.ropes.shape[:2]
+        dofs = _element_dofs(n)
+        size = 2 * (2 * n + 1)
+        return jnp.zeros((k, size, size), self.ropes.dtype).at[:, dofs[:, :, None], dofs[:, None, :]].add(self.ropes)
+
     def dense(self) -> jnp.ndarray:
         """The ``(D, D)`` dense matrix."""
-        return _block_diag(self.ropes, self.conv)
+        return _block_diag(self.rope_dense(), self.conv)
 
     def __matmul__(self, x):
-        k, s, _ = self.ropes.shape
-        xr = x[: k * s].reshape(k, s)
-        return jnp.concatenate([jnp.einsum("kab,kb->ka", self.ropes, xr).reshape(-1), self.conv @ x[k * s:]])
+        k, n = self.ropes.shape[:2]
+        s = 2 * (2 * n + 1)
+        xr = x[: k * s].reshape(k, s)[:, _element_dofs(n)]  # (k, n, 6): static gather
+        y = jnp.einsum("knab,knb->kna", self.ropes, xr)
+        return jnp.concatenate([sum_to_nodes(y).reshape(-1), self.conv @ x[k * s:]])
+
+
+def sum_to_nodes(el):
+    """Assemble element vectors ``(..., n, 6)`` into rope vectors ``(..., 2N)`` (u then theta)."""
+    return jnp.concatenate([node_sum(el[..., :3]), node_sum(el[..., 3:])], -1)
+
+
+def node_sum(e):
+    """Assemble per-element node values ``(..., n, 3)`` into ``(..., 2n + 1)`` nodal sums.
+
+    Written with static slices instead of a scatter-add: element j's first node 2j also
+    receives element j-1's last node.
+    """
+    zero = jnp.zeros_like(e[..., :1, 0])
+    corners = jnp.concatenate([e[..., 0], zero], -1) + jnp.concatenate([zero, e[..., 2]], -1)
+    pairs = jnp.stack([corners[..., :-1], e[..., 1]], -1).reshape(*e.shape[:-2], -1)
+    return jnp.concatenate([pairs, corners[..., -1:]], -1)
 
 
 def combine(*terms):
@@ -88,18 +117,9 @@ class System(NamedTuple):
 
 
 def _rope_blocks(params, length, velocity, acceleration, n, formulation):
-    """Per-rope assembled matrices ``(k, 2N, 2N)`` and loads ``(k, 2N)`` (FEM scatter)."""
+    """Element matrices ``(k, n, 6, 6)`` and assembled loads ``(k, 2N)`` by direct quadrature."""
     el = rope_element_matrices(params, length, velocity, acceleration, n, formulation)
-    dofs = _element_dofs(n)
-    size = 2 * (2 * n + 1)
-    k = params.n_ropes
-    rows, cols = dofs[:, :, None], dofs[:, None, :]
-
-    def assemble(mat):
-        return jnp.zeros((k, size, size)).at[:, rows, cols].add(mat)
-
-    f = jnp.zeros((k, size)).at[:, dofs].add(el.f)
-    return assemble(el.m), assemble(el.c), assemble(el.k), f
+    return el.m, el.c, el.k, sum_to_nodes(el.f)
 
 
 def _block_diag(ropes, conv):
@@ -154,17 +174,8 @@ def _monomial(name, l, v, a):
             "v/l2": v / (l * l), "1/l2": 1.0 / (l * l)}[name]
 
 
-def _assemble_integral(vals, n):
-    """Scatter per-element integrals ``(n, 3, 3)`` or ``(n, 3)`` into one rope's nodes."""
-    nodes = 2 * np.arange(n)[:, None] + np.arange(3)[None, :]
-    size = 2 * n + 1
-    if vals.ndim == 3:
-        return jnp.zeros((size, size)).at[nodes[:, :, None], nodes[:, None, :]].add(vals)
-    return jnp.zeros((size,)).at[nodes].add(vals)
-
-
 def integral_basis(n: int) -> dict:
-    """Assembled per-rope integrals for each (name, monomial): ``{(name, mono): (N, N) or (N,)}``.
+    """Per-element integrals for each (name, monomial): ``{(name, mono): (n, 3, 3) or (n, 3)}``.
 
     Computed once by the same Gauss quadrature as :func:`jaxhoist.elements.all_integrals`. The
     point values A10-A13 are kept for the last element only (delta_j of the Appendix).
@@ -178,7 +189,7 @@ def integral_basis(n: int) -> dict:
                 vals = getattr(A, name)
                 if name in ("A10", "A11", "A12", "A13"):
                     vals = vals * last.reshape((-1,) + (1,) * (vals.ndim - 1))
-                out[(name, mono)] = _assemble_integral(vals, n)
+                out[(name, mono)] = vals
     return out
 
 
@@ -186,10 +197,10 @@ def assemble(params, length, velocity, acceleration, n: int, basis: dict | None 
              formulation: str = "paper") -> System:
     """Global M, C, K, F of the unconstrained system at l, v, a (SI units) in ``formulation``.
 
-    The per-rope integrals are formed by exact scaling of the precomputed ``basis`` (see
-    :func:`integral_basis`) and the Appendix matrices are applied to the assembled integrals:
-    assembly is linear, so this equals element-by-element assembly (tested against
-    :func:`assemble_reference`) at a cost independent of quadrature.
+    The element integrals are formed by exact scaling of the precomputed ``basis`` (see
+    :func:`integral_basis`), so this equals element-by-element quadrature (tested against
+    :func:`assemble_reference`) at a cost independent of quadrature and linear in n. The
+    rope matrices stay in element form (:class:`Blocks`); the loads are assembled.
     """
     basis = integral_basis(n) if basis is None else basis
     l, v, a = length, velocity, acceleration
@@ -199,6 +210,9 @@ def assemble(params, length, velocity, acceleration, n: int, basis: dict | None 
     from .params import ROPE_FIELDS
 
     ropes = {name: getattr(params, name) for name in ROPE_FIELDS}
-    el = jax.vmap(lambda rope: element_matrices(A, 1.0, rope, l, v, a, params.m_c, params.g, params.n_ropes,
-                                                formulation))(ropes)
-    return _with_conveyance(params, a, el.m, el.c, el.k, el.f)
+    def one(rope):  # A10-A13 are already zero except in the last element: delta_j = 1 here
+        return jax.vmap(lambda Aj: element_matrices(Aj, 1.0, rope, l, v, a, params.m_c, params.g, params.n_ropes,
+                                                    formulation))(A)
+
+    el = jax.vmap(one)(ropes)
+    return _with_conveyance(params, a, el.m, el.c, el.k, sum_to_nodes(el.f))

@@ -16,6 +16,7 @@ compliant link of stiffness s m / (1 - m).
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from .assembly import Blocks, Layout
 
@@ -78,31 +79,33 @@ def solve_blocks(A: Blocks, rhs_dyn, G, weights, compliance, rhs_con):
     """Structured solve of the blended saddle-point system for block-diagonal ``A``.
 
     1. the upper-end rows fix u_{i,0} and theta_{i,0}: eliminate those DOFs;
-    2. per rope (batched over ropes), solve the reduced rope block for the load and for unit
-       forces at its two lower-end DOFs (u_{i,2n}, theta_{i,2n});
+    2. per rope (batched over ropes), solve the reduced rope system for the load and for unit
+       forces at its two lower-end DOFs (u_{i,2n}, theta_{i,2n}). The reduced rope matrix is
+       block tridiagonal in 4x4 blocks (nodes 2j+1, 2j+2 of element j): it is solved by block
+       cyclic reduction (:func:`block_tridiagonal_solve`), O(n) work in ~log2(n) vectorised
+       levels, with no dense matrix formed;
     3. solve the small (3 + 2k) system of the conveyance and the attachment/torsion
        multipliers (the Schur complement), then back-substitute;
     4. the upper-end reactions follow from the eliminated rows.
-    Cost grows linearly with the number of ropes, and as (2N)^3 per rope instead of D^3.
     The conveyance columns of the coupling rows are read from ``G``.
     """
-    k, P, _ = A.ropes.shape
-    N = P // 2
+    k, n = A.ropes.shape[:2]
+    N = 2 * n + 1
+    P = 2 * N
     w, c, r = weights, compliance, rhs_con
-    top = jnp.array([0, N])
-    free = jnp.array([m for m in range(P) if m not in (0, N)])
-    bottom = jnp.array([N - 2, P - 3])  # positions of u_{2n}, theta_{2n} among the free DOFs
+    L, D, U, T0, R0 = _rope_tridiagonal(A.ropes)
     rr = rhs_dyn[: k * P].reshape(k, P)
     rc = rhs_dyn[k * P:]
-    xt = jnp.stack([r[:k], r[k:2 * k]], axis=1)  # prescribed top values, (k, 2)
-    Aff = A.ropes[:, free][:, :, free]
-    Aft = A.ropes[:, free][:, :, top]
-    rhs_f = rr[:, free] - jnp.einsum("kab,kb->ka", Aft, xt)
-    unit = jnp.zeros((P - 2, 2)).at[bottom, jnp.arange(2)].set(1.0)
-    sol = jnp.linalg.solve(Aff, jnp.concatenate([rhs_f[:, :, None], jnp.broadcast_to(unit, (k, P - 2, 2))], axis=2))
-    y, Z = sol[:, :, 0], sol[:, :, 1:]
-    b = y[:, bottom]  # (k, 2) lower-end values under the load alone
-    S = Z[:, bottom, :]  # (k, 2, 2) lower-end response to unit end forces
+    xt = jnp.stack([r[:k], r[k:2 * k]], axis=1)  # prescribed top values (u, theta), (k, 2)
+    nodal = jnp.stack([rr[:, :N], rr[:, N:]], axis=-1)  # (k, N, 2): node-major (u, theta)
+    b = nodal[:, 1:].reshape(k, n, 4)
+    b = b.at[:, 0].add(-jnp.einsum("kab,kb->ka", T0, xt))  # the top node's columns, moved right
+    unit = jnp.zeros((n, 4, 2)).at[n - 1, 2:, :].set(jnp.eye(2))  # unit forces on u_2n, theta_2n
+    rhs = jnp.concatenate([b[..., None], jnp.broadcast_to(unit, (k, n, 4, 2))], axis=-1)
+    X = block_tridiagonal_solve(L, D, U, rhs)  # (k, n, 4, 3)
+    y, Z = X[..., 0], X[..., 1:]
+    bnd = y[:, n - 1, 2:]  # (k, 2) lower-end values under the load alone
+    S = Z[:, n - 1, 2:, :]  # (k, 2, 2) lower-end response to unit end forces
     # Coupling rows of rope i on the conveyance DOFs: rows (2k + i, 3k + i) of G.
     Hc = jnp.stack([G[2 * k:3 * k, k * P:], G[3 * k:, k * P:]], axis=1)  # (k, 2, 3)
     wi = jnp.stack([w[2 * k:3 * k], w[3 * k:]], axis=1)
@@ -113,14 +116,89 @@ def solve_blocks(A: Blocks, rhs_dyn, G, weights, compliance, rhs_con):
     diag_full = jnp.zeros((k, 2, k, 2)).at[jnp.arange(k), :, jnp.arange(k), :].set(diag).reshape(2 * k, 2 * k)
     bottom_rows = jnp.concatenate([(wi[:, :, None] * Hc).reshape(2 * k, 3), diag_full], axis=1)
     small = jnp.concatenate([top_rows, bottom_rows], axis=0)
-    rhs_small = jnp.concatenate([rc, (wi * (ri - b)).reshape(-1)])
-    z = jnp.linalg.solve(small, rhs_small)
+    rhs_small = jnp.concatenate([rc, (wi * (ri - bnd)).reshape(-1)])
+    z = jnp.linalg.solve(small, rhs_small)  # pivoted: A may be K alone (no u_c stiffness)
     xc, mu = z[:3], z[3:].reshape(k, 2)
-    xf = y + jnp.einsum("kab,kb->ka", Z, mu)
-    xr = jnp.zeros((k, P)).at[:, free].set(xf).at[:, top].set(xt)
-    lam_top = jnp.einsum("kab,kb->ka", A.ropes[:, top], xr) - rr[:, top]  # (k, 2)
+    xf = (y + jnp.einsum("knab,kb->kna", Z, mu)).reshape(k, 2 * n, 2)
+    nodes = jnp.concatenate([xt[:, None, :], xf], axis=1)  # (k, N, 2)
+    xr = jnp.concatenate([nodes[..., 0], nodes[..., 1]], axis=1)
+    # Reactions: the top node's rows of element 0 times its nodes, minus the load there.
+    lam_top = jnp.einsum("kab,kb->ka", R0, nodes[:, :3].reshape(k, 6)) - nodal[:, 0]  # (k, 2)
     lam = jnp.concatenate([lam_top[:, 0], lam_top[:, 1], mu[:, 0], mu[:, 1]])
     return jnp.concatenate([xr.reshape(-1), xc]), lam
+
+
+# Element DOFs (u_a, u_b, u_c, theta_a, theta_b, theta_c) in node-major order (u_a, theta_a, ...).
+_NODE_MAJOR = np.array([0, 3, 1, 4, 2, 5])
+
+
+def _rope_tridiagonal(E):
+    """Block-tridiagonal form of ropes given by element matrices ``E`` ``(k, n, 6, 6)``.
+
+    Unknown block j (0-based) holds the node-major DOFs (u, theta) of nodes 2j+1, 2j+2; node 0
+    (the prescribed upper end) is left out. Returns L, D, U ``(k, n, 4, 4)`` (row block j with
+    column blocks j-1, j, j+1; L_0 = U_{n-1} = 0), T0 ``(k, 4, 2)`` (block 0 on node 0) and
+    R0 ``(k, 2, 6)`` (node 0's rows over element 0's nodes, node-major). Static slices only.
+    """
+    k, n = E.shape[:2]
+    e = E[:, :, _NODE_MAJOR][:, :, :, _NODE_MAJOR].reshape(k, n, 3, 2, 3, 2)  # [node a, dof, node b, dof]
+    own = e[:, :, 1:, :, 1:, :].reshape(k, n, 4, 4)
+    # Element j >= 1 also contributes its first node (2j, the second node of block j-1).
+    corner = jnp.pad(e[:, 1:, 0, :, 0, :], ((0, 0), (0, 1), (2, 0), (2, 0)))
+    upper = jnp.pad(e[:, 1:, 0, :, 1:, :].reshape(k, n - 1, 2, 4), ((0, 0), (0, 1), (2, 0), (0, 0)))
+    lower = jnp.pad(e[:, 1:, 1:, :, 0, :].reshape(k, n - 1, 4, 2), ((0, 0), (1, 0), (0, 0), (2, 0)))
+    T0 = e[:, 0, 1:, :, 0, :].reshape(k, 4, 2)
+    R0 = e[:, 0, 0, :, :, :].reshape(k, 2, 6)
+    return lower, own + corner, upper, T0, R0
+
+
+def _mm(a, b):
+    """Batched small matrix product written as a fused multiply-reduce."""
+    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
+def _small_solve(A, B):
+    """Solve A X = B for batches of small matrices ``(..., s, s)`` by Gauss-Jordan, no pivoting.
+
+    For the diagonally dominant, positive-definite-like blocks of a rope (mass plus stiffness,
+    or either alone with the upper end fixed); ``s`` steps of vectorised elementwise work.
+    """
+    s = A.shape[-1]
+    M = jnp.concatenate([A, B], axis=-1)
+    for i in range(s):
+        pivot = M[..., i:i + 1, :] / M[..., i:i + 1, i:i + 1]
+        unit = (jnp.arange(s) == i).astype(M.dtype)[:, None]
+        M = M - (M[..., :, i:i + 1] - unit) * pivot
+    return M[..., s:]
+
+
+def block_tridiagonal_solve(L, D, U, B):
+    """Solve L_j x_{j-1} + D_j x_j + U_j x_{j+1} = B_j for j = 0..m-1 (L_0 = U_{m-1} = 0).
+
+    L, D, U ``(..., m, s, s)``, B ``(..., m, s, r)``; returns X ``(..., m, s, r)``. Block cyclic
+    reduction: eliminate the odd blocks (all at once), recurse on the even ones, back-substitute;
+    ceil(log2 m) levels, O(m) work, no loop over blocks.
+    """
+    m, s = D.shape[-3], D.shape[-1]
+    if m == 1:
+        return _small_solve(D, B)
+    if m % 2:  # pad with a decoupled identity block
+        pad = lambda x: jnp.concatenate([x, jnp.zeros_like(x[..., :1, :, :])], axis=-3)  # noqa: E731
+        eye = jnp.broadcast_to(jnp.eye(s, dtype=D.dtype), D[..., :1, :, :].shape)
+        return block_tridiagonal_solve(pad(L), jnp.concatenate([D, eye], axis=-3), pad(U), pad(B))[..., :m, :, :]
+    Le, De, Ue, Be = (x[..., 0::2, :, :] for x in (L, D, U, B))
+    Lo, Do, Uo, Bo = (x[..., 1::2, :, :] for x in (L, D, U, B))
+    Y = _small_solve(Do, jnp.concatenate([Lo, Uo, Bo], axis=-1))
+    DL, DU, DB = Y[..., :s], Y[..., s:2 * s], Y[..., 2 * s:]
+
+    def left(x):  # the quantity of odd block 2i-1 seen from even block 2i (zero for i = 0)
+        return jnp.concatenate([jnp.zeros_like(x[..., :1, :, :]), x[..., :-1, :, :]], axis=-3)
+
+    Xe = block_tridiagonal_solve(-_mm(Le, left(DL)), De - _mm(Le, left(DU)) - _mm(Ue, DL), -_mm(Ue, DU),
+                                 Be - _mm(Le, left(DB)) - _mm(Ue, DB))
+    nxt = jnp.concatenate([Xe[..., 1:, :, :], jnp.zeros_like(Xe[..., :1, :, :])], axis=-3)
+    Xo = DB - _mm(DL, Xe) - _mm(DU, nxt)
+    return jnp.stack([Xe, Xo], axis=-3).reshape(B.shape)
 
 
 def project(M, G, weights, x, target):

@@ -352,9 +352,11 @@ def _step(params, profile, dev, cfg, ctx, state: State) -> State:
         reattach = jnp.any(mask > state.mask)
 
         def impact(QV):
-            Q, V = QV
-            return (jnp.where(reattach, cons.project(fr.system.M, G, w1, Q, fr.b)[0], Q),
-                    jnp.where(reattach, cons.project(fr.system.M, G, w1, V, fr.db)[0], V))
+            # Rare (re-attachments only): a dense solve keeps the compiled program small.
+            M = fr.system.M.dense()
+            new = jax.vmap(lambda x, target: cons.project(M, G, w1, x, target)[0])(
+                jnp.stack(QV), jnp.stack([fr.b, fr.db]))
+            return jnp.where(reattach, new[0], QV[0]), jnp.where(reattach, new[1], QV[1])
 
         Q1, V1 = jax.lax.cond(_any_design(reattach, ctx), impact, lambda QV: QV, (Q1, V1))
         changed = jnp.any(mask != state.mask)
@@ -367,6 +369,8 @@ def _step(params, profile, dev, cfg, ctx, state: State) -> State:
 
     def restart_fn(_):
         fr_r = _frame(params, profile, dev, cfg, ctx, t1, +1)
+        # Rare (jumps of a(t), slack changes): a dense solve keeps the compiled program small.
+        fr_r = fr_r._replace(system=fr_r.system._replace(M=fr_r.system.M.dense()))
         A_r, lam_r = _consistent(params, cfg, ctx, fr_r, Q1, V1, mask)
         # A restart resets the algorithmic acceleration too.
         return jnp.where(restart, A_r, A1), jnp.where(restart, A_r, A_alg1), jnp.where(restart, lam_r, lam)
@@ -405,15 +409,18 @@ def _initial_state(params, profile, dev, cfg, ctx) -> State:
     w = cons.row_weights(mask)
     fr = _frame(params, profile, dev, cfg, ctx, 0.0, +1)
     D = layout.size
+    # Solved once, with dense pivoted LU: K alone is far less well conditioned than the step's
+    # M + gamma dt C + beta dt^2 K, and one-off dense solves keep the compiled program small.
+    M = fr.system.M.dense()
     if cfg.initial == "static":
         # K(l0, v = 0, a = 0) Q = F(...) + G^T lambda with all constraints exact.
         l0, _, _ = profile.kinematics(0.0)
         st = assemble(params, l0, 0.0, 0.0, cfg.n_elements, ctx.basis, cfg.formulation)
-        Q, _ = cons.solve_kkt(st.K, st.F, G, w, jnp.ones(4 * k), fr.b)
+        Q, _ = cons.solve_kkt(st.K.dense(), st.F, G, w, jnp.ones(4 * k), fr.b)
     else:
-        Q, _ = cons.project(fr.system.M, G, w, jnp.zeros(D), fr.b)
-    V, _ = cons.project(fr.system.M, G, w, jnp.zeros(D), fr.db)
-    A, lam = _consistent(params, cfg, ctx, fr, Q, V, mask)
+        Q, _ = cons.project(M, G, w, jnp.zeros(D), fr.b)
+    V, _ = cons.project(M, G, w, jnp.zeros(D), fr.db)
+    A, lam = _consistent(params, cfg, ctx, fr._replace(system=fr.system._replace(M=M)), Q, V, mask)
     return State(jnp.asarray(0, dtype=jnp.int64), Q, V, A, lam, mask, A)
 
 

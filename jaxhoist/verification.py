@@ -30,7 +30,7 @@ import jax.numpy as jnp
 
 from . import constraints as cons
 from ._pytree import pytree_dataclass, static_field
-from .assembly import Layout, _assemble_integral, assemble, integral_basis
+from .assembly import Layout, assemble, integral_basis, node_sum
 from .elements import gauss_legendre, shape
 from .newmark import consistent_acceleration, correct, predict, step_acceleration
 from .params import ROPE_FIELDS
@@ -138,7 +138,7 @@ def _rope_load(f, l, n, order=6):
     N = jax.vmap(lambda s: shape(s)[0])(pts)  # (q, 3)
     x = (jnp.arange(n)[:, None] + pts[None, :]) * l / n  # (n, q)
     vals = jax.vmap(jax.vmap(f))(x)
-    return _assemble_integral(jnp.einsum("q,qa,jq->ja", wts, N, vals) * (l / n), n)
+    return node_sum(jnp.einsum("q,qa,jq->ja", wts, N, vals) * (l / n))
 
 
 def _manufactured_forcing(params, sol, n, t):

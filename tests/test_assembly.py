@@ -33,3 +33,23 @@ def test_block_structure_and_layout():
     ones = np.zeros(lay.size)
     ones[lay.u(0, np.arange(lay.nodes))] = 1.0
     np.testing.assert_allclose(ones @ M @ ones, 11.5 * 400.0, rtol=1e-13)
+
+
+def test_element_form_products_and_node_sums_match_dense():
+    # Blocks keep the rope matrices as element matrices; the product and the load assembly use
+    # static slices instead of scatter-adds: compare with the dense matrix and np.add.at.
+    from jaxhoist.assembly import _element_dofs, sum_to_nodes
+
+    p = jh.HoistParams.paper()
+    for n in (1, 2, 5):
+        s = assemble(p, 700.0, 8.0, 0.3, n)
+        x = np.random.default_rng(n).normal(size=Layout(2, n).size)
+        for name in "MCK":
+            B = getattr(s, name)
+            np.testing.assert_allclose(np.asarray(B @ x), np.asarray(B.dense()) @ x, rtol=1e-13,
+                                       atol=1e-13 * np.abs(np.asarray(B.dense()) @ x).max())
+        el = np.random.default_rng(7).normal(size=(2, n, 6))
+        ref = np.zeros((2, 2 * (2 * n + 1)))
+        for i in range(2):
+            np.add.at(ref[i], _element_dofs(n), el[i])
+        np.testing.assert_allclose(np.asarray(sum_to_nodes(el)), ref, rtol=1e-15, atol=1e-15)

@@ -58,8 +58,7 @@ def test_bad_arguments_exit_2_with_one_line(argv, word, tmp_path, monkeypatch):
 
 
 def test_simulate_profile_and_integrator_options(tmp_path, capsys, monkeypatch):
-    import sys as _sys
-    sim = _sys.modules["jaxhoist.profiling"]
+    import jaxhoist.profiling as sim
     seen = []
 
     def spy(*args, **kwargs):

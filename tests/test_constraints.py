@@ -1,6 +1,7 @@
 """Constraint matrix, blended rows and the impact projection."""
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import jaxhoist as jh
 from jaxhoist import constraints as cons
@@ -82,10 +83,47 @@ def test_structured_solver_matches_dense_lu():
         comp = jnp.asarray(rng.uniform(0.5, 2.0, size=4 * k))
         rhs = jnp.asarray(rng.normal(size=lay.size)) * 1e3
         r = jnp.asarray(rng.normal(size=4 * k))
-        # K alone is singular with a rope detached (u_c has no guide stiffness): keep it attached.
-        for mat, m in ((A, mask.at[0].set(0.0)), (sys_.M, mask.at[0].set(0.0)), (sys_.K, mask)):
-            w = cons.row_weights(m)
+        # The time loop solves with M + gamma dt C + beta dt^2 K (A) or M (impacts, restarts);
+        # K alone (the static start) goes to the dense pivoted LU.
+        for mat in (A, sys_.M):
+            w = cons.row_weights(mask.at[0].set(0.0))
             x1, l1 = cons.solve_kkt(mat, rhs, G, w, comp, r)
             x2, l2 = cons.solve_kkt(mat.dense(), rhs, G, w, comp, r)
             np.testing.assert_allclose(np.asarray(x1), np.asarray(x2), rtol=1e-9, atol=1e-12 * np.abs(x2).max())
             np.testing.assert_allclose(np.asarray(l1), np.asarray(l2), rtol=1e-9, atol=1e-9 * np.abs(l2).max())
+
+
+def test_structured_solver_residual_when_stiffness_dominates():
+    # Short elements and a long step make beta dt^2 K ~ 30 x M: the unpivoted cyclic reduction
+    # must still solve to a small residual (measured 4e-12; dense LU 9e-16).
+    p = jh.HoistParams.paper()
+    n, dt = 20, 1e-2
+    sys_ = assemble(p, 30.0, 0.0, 0.0, n)
+    A = combine((1.0, sys_.M), (0.5 * dt, sys_.C), (0.25 * dt**2, sys_.K))
+    G = cons.matrix(p, Layout(2, n))
+    rhs = sys_.F + jnp.asarray(np.random.default_rng(0).normal(size=G.shape[1])) * 100
+    x, lam = cons.solve_kkt(A, rhs, G, jnp.ones(8), jnp.ones(8), jnp.zeros(8))
+    res = A.dense() @ x - rhs - G.T @ lam
+    assert float(jnp.abs(res).max()) < 1e-10 * float(jnp.abs(rhs).max())
+    assert float(jnp.abs(G @ x).max()) < 1e-14 * float(jnp.abs(x).max())
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 5, 8, 13])
+def test_block_tridiagonal_solve_against_dense(m):
+    # Random diagonally dominant block-tridiagonal systems of every parity of m (padding path).
+    rng = np.random.default_rng(m)
+    s, r = 4, 3
+    D = rng.normal(size=(m, s, s)) + 8 * np.eye(s)
+    L = rng.normal(size=(m, s, s)); L[0] = 0
+    U = rng.normal(size=(m, s, s)); U[-1] = 0
+    B = rng.normal(size=(m, s, r))
+    dense = np.zeros((m * s, m * s))
+    for j in range(m):
+        dense[j * s:(j + 1) * s, j * s:(j + 1) * s] = D[j]
+        if j > 0:
+            dense[j * s:(j + 1) * s, (j - 1) * s:j * s] = L[j]
+        if j < m - 1:
+            dense[j * s:(j + 1) * s, (j + 1) * s:(j + 2) * s] = U[j]
+    X = cons.block_tridiagonal_solve(*(jnp.asarray(a) for a in (L, D, U, B)))
+    ref = np.linalg.solve(dense, B.reshape(m * s, r)).reshape(m, s, r)
+    np.testing.assert_allclose(np.asarray(X), ref, rtol=1e-12, atol=1e-13)
