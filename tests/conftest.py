@@ -7,8 +7,18 @@ import jaxhoist  # noqa: F401  (enables float64 before any test imports jax.nump
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
+import os  # noqa: E402
+
 import jax  # noqa: E402
 import pytest  # noqa: E402
+
+# Many tests compile the same programs (default configurations) in different modules and in
+# both xdist workers: a persistent compilation cache shared by the session's processes (and the
+# notebook kernels, through the environment) turns the repeats into disk reads. Test-only.
+_CACHE = Path(__file__).resolve().parent.parent / ".pytest_cache" / "jax_compilation"
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE))
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 @pytest.fixture(autouse=True, scope="module")

@@ -1,4 +1,5 @@
 """Constraint matrix, blended rows and the impact projection."""
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -6,6 +7,10 @@ import pytest
 import jaxhoist as jh
 from jaxhoist import constraints as cons
 from jaxhoist.assembly import Layout, assemble, combine
+
+# Jitted: eager dispatch of the many small ops of the structured solve is slow.
+SOLVE = jax.jit(cons.solve_kkt)
+PROJECT = jax.jit(cons.project)
 
 P = jh.HoistParams.paper()
 LAY = Layout(2, 4)
@@ -22,7 +27,7 @@ def test_masked_row_is_inactive():
     rhs = jnp.asarray(rng.normal(size=LAY.size))
     r = jnp.asarray(rng.normal(size=4 * LAY.k))
     w = cons.row_weights(jnp.array([1.0, 0.0]))
-    x, lam = cons.solve_kkt(sys_.M, rhs, G, w, jnp.ones(4 * LAY.k), r)
+    x, lam = SOLVE(sys_.M, rhs, G, w, jnp.ones(4 * LAY.k), r)
     assert float(lam[2 * LAY.k + 1]) == 0.0  # rope 2's attachment carries nothing
     active = np.asarray(w) > 0.5
     np.testing.assert_allclose(np.asarray(G @ x)[active], np.asarray(r)[active], atol=1e-12)
@@ -36,7 +41,7 @@ def test_compliant_row_is_a_spring():
     w = cons.row_weights(jnp.array([m, 1.0]))
     comp = jnp.ones(4 * LAY.k).at[2 * LAY.k].set(1.0 / s)
     rng = np.random.default_rng(1)
-    x, lam = cons.solve_kkt(sys_.K, jnp.asarray(rng.normal(size=LAY.size)) * 1e3, G, w, comp, jnp.zeros(4 * LAY.k))
+    x, lam = SOLVE(sys_.K, jnp.asarray(rng.normal(size=LAY.size)) * 1e3, G, w, comp, jnp.zeros(4 * LAY.k))
     g = float((G @ x)[2 * LAY.k])
     np.testing.assert_allclose(float(lam[2 * LAY.k]), -s * m / (1 - m) * g, rtol=1e-9)
 
@@ -56,17 +61,17 @@ def test_impact_projection_conserves_momentum():
     p0 = float(r @ M @ V)
     # Attachment rows only (internal impulses): momentum exactly conserved.
     w_att = jnp.concatenate([jnp.zeros(2 * LAY.k), jnp.ones(2 * LAY.k)])
-    V1, mu = cons.project(M, G, w_att, V, jnp.zeros(4 * LAY.k))
+    V1, mu = PROJECT(M, G, w_att, V, jnp.zeros(4 * LAY.k))
     np.testing.assert_allclose(float(r @ M @ V1), p0, rtol=1e-12)
     np.testing.assert_allclose(np.asarray(G @ V1)[2 * LAY.k:], 0.0, atol=1e-12)
     # With the prescribed upper ends too, the change is exactly the upper-end impulses.
     w_all = jnp.ones(4 * LAY.k)
-    V2, mu2 = cons.project(M, G, w_all, V, jnp.zeros(4 * LAY.k))
+    V2, mu2 = PROJECT(M, G, w_all, V, jnp.zeros(4 * LAY.k))
     np.testing.assert_allclose(float(r @ M @ V2) - p0, float(mu2[: LAY.k].sum()), rtol=1e-10)
     # The projection is the mass-metric closest point: the kinetic energy does not grow.
     assert float(V2 @ M @ V2) <= float(V @ M @ V)
     # The structured solver (used in the time loop) gives the same projection.
-    V3, mu3 = cons.project(sys_.M, G, w_all, V, jnp.zeros(4 * LAY.k))
+    V3, mu3 = PROJECT(sys_.M, G, w_all, V, jnp.zeros(4 * LAY.k))
     np.testing.assert_allclose(np.asarray(V3), np.asarray(V2), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(np.asarray(mu3), np.asarray(mu2), rtol=1e-8, atol=1e-10)
 
@@ -87,8 +92,8 @@ def test_structured_solver_matches_dense_lu():
         # K alone (the static start) goes to the dense pivoted LU.
         for mat in (A, sys_.M):
             w = cons.row_weights(mask.at[0].set(0.0))
-            x1, l1 = cons.solve_kkt(mat, rhs, G, w, comp, r)
-            x2, l2 = cons.solve_kkt(mat.dense(), rhs, G, w, comp, r)
+            x1, l1 = SOLVE(mat, rhs, G, w, comp, r)
+            x2, l2 = SOLVE(mat.dense(), rhs, G, w, comp, r)
             np.testing.assert_allclose(np.asarray(x1), np.asarray(x2), rtol=1e-9, atol=1e-12 * np.abs(x2).max())
             np.testing.assert_allclose(np.asarray(l1), np.asarray(l2), rtol=1e-9, atol=1e-9 * np.abs(l2).max())
 
@@ -102,7 +107,7 @@ def test_structured_solver_residual_when_stiffness_dominates():
     A = combine((1.0, sys_.M), (0.5 * dt, sys_.C), (0.25 * dt**2, sys_.K))
     G = cons.matrix(p, Layout(2, n))
     rhs = sys_.F + jnp.asarray(np.random.default_rng(0).normal(size=G.shape[1])) * 100
-    x, lam = cons.solve_kkt(A, rhs, G, jnp.ones(8), jnp.ones(8), jnp.zeros(8))
+    x, lam = SOLVE(A, rhs, G, jnp.ones(8), jnp.ones(8), jnp.zeros(8))
     res = A.dense() @ x - rhs - G.T @ lam
     assert float(jnp.abs(res).max()) < 1e-10 * float(jnp.abs(rhs).max())
     assert float(jnp.abs(G @ x).max()) < 1e-14 * float(jnp.abs(x).max())

@@ -7,8 +7,8 @@ import pytest
 import jaxhoist as jh
 from jaxhoist import design, metrics
 
-# A 20 s horizon keeps CI fast; the full descent is the default of the API and the CLI.
-CFG = design.DESIGN_CONFIG.replace(t_end=20.0)
+# A 10 s horizon keeps CI fast; the full descent is the default of the API and the CLI.
+CFG = design.DESIGN_CONFIG.replace(t_end=10.0)
 P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
 
 

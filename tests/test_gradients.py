@@ -16,14 +16,21 @@ def _metric(cfg, xi=5e-4, kappa=1e-3, alpha=0.0, m_c=20e3, qa=1.746e8):
     return metrics.tension_imbalance(jh.simulate(params, PROFILE, dev, cfg), smooth=True, sharpness=1e3)
 
 
-@pytest.mark.parametrize("name,x0,h", [("xi", 5e-4, 1e-7), ("kappa", 1e-3, 1e-7), ("alpha", 0.3, 1e-5),
-                                       ("m_c", 20e3, 1.0), ("qa", 1.746e8, 1e3)])
-def test_grad_matches_central_differences_tight(name, x0, h):
+def test_grad_matches_central_differences_tight():
+    # One compiled gradient with respect to five parameters of different kinds (deviation,
+    # conveyance, rope) against central differences of one compiled forward run.
     cfg = jh.SolverConfig(t_end=6.0, record_every=10, slack="off")  # > the 5 s settling time
-    f = lambda x: _metric(cfg, **{name: x})  # noqa: E731
-    g = float(jax.grad(f)(x0))
-    fd = (float(f(x0 + h)) - float(f(x0 - h))) / (2 * h)
-    assert abs(g - fd) <= 1e-5 * abs(fd), (g, fd)
+    names = ("xi", "kappa", "alpha", "m_c", "qa")
+    x0 = (5e-4, 1e-3, 0.3, 20e3, 1.746e8)
+    steps = (1e-7, 1e-7, 1e-5, 1.0, 1e3)
+    f = jax.jit(lambda *xs: _metric(cfg, **dict(zip(names, xs))))
+    grads = jax.grad(f, argnums=tuple(range(len(names))))(*x0)
+    for i, (name, h) in enumerate(zip(names, steps)):
+        up, down = list(x0), list(x0)
+        up[i] += h
+        down[i] -= h
+        fd = (float(f(*up)) - float(f(*down))) / (2 * h)
+        assert abs(float(grads[i]) - fd) <= 1e-5 * abs(fd), (name, float(grads[i]), fd)
 
 
 def test_grad_with_smooth_slack_through_slack_episode():

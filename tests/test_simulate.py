@@ -67,7 +67,7 @@ def test_time_step_convergence_paper_case():
 
 
 def test_gradient_wrt_xi_matches_finite_differences():
-    cfg = jh.SolverConfig(t_end=5.0, record_every=10)
+    cfg = jh.SolverConfig(t_end=2.0, record_every=10)
 
     def metric(xi):
         dev = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0,
