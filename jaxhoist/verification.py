@@ -32,7 +32,8 @@ from . import constraints as cons
 from ._pytree import pytree_dataclass, static_field
 from .assembly import Layout, assemble, integral_basis, node_sum
 from .elements import gauss_legendre, shape
-from .newmark import consistent_acceleration, correct, predict, step_acceleration
+from .newmark import consistent_acceleration, newmark_coefficients
+from .newmark import step as newmark_step
 from .params import ROPE_FIELDS
 
 
@@ -214,13 +215,13 @@ def _manufactured_error_impl(params, sol, formulation, n, dt, steps, beta, gamma
     scale_u = jnp.max(jnp.abs(jnp.where(is_u, Q0, 0.0))) + 1e-300
     scale_th = jnp.max(jnp.abs(jnp.where(rope & ~is_u, Q0, 0.0))) + 1e-300
 
+    co = newmark_coefficients(beta, gamma)
+
     def step(carry, i):
         Q, V, A = carry
         t1 = (i + 1) * dt
         system, b = frame(t1)
-        Qp, Vp = predict(Q, V, A, dt, beta, gamma)
-        A1, _ = step_acceleration(system, G, b, w, comp, Qp, Vp, dt, beta, gamma)
-        Q1, V1 = correct(Qp, Vp, A1, dt, beta, gamma)
+        Q1, V1, A1, _, _ = newmark_step(system, G, b, w, comp, Q, V, A, A, dt, co)  # the simulator's step
         err = jnp.abs(Q1 - exact(t1))
         return (Q1, V1, A1), (jnp.max(jnp.where(is_u, err, 0.0)), jnp.max(jnp.where(rope & ~is_u, err, 0.0)))
 
