@@ -1,33 +1,56 @@
 """jaxhoist: differentiable simulation of multi-rope hoists with time-varying rope length.
 
 Importing jaxhoist enables JAX's float64 mode (``jax_enable_x64``), a process-wide JAX
-setting: every computation in this package is float64.
+setting and the package's only global state: every computation in this package is float64.
+
+Module layout: each module holds one concept and is named for it (``contact`` the slack law,
+``stepping`` one time step, ``driver`` the scanned loop, ``recording`` the outputs, ...).
+Names starting with an underscore are private to their module; what modules share is an
+internal API with plain names. The public API is re-exported here.
 """
+
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
+
 import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
 from . import design, metrics  # noqa: E402
+from .batch import sweep  # noqa: E402
 from .deviation import DriveDeviation  # noqa: E402
-from .frequencies import modes, natural_frequencies  # noqa: E402
-from .motion import ConstantLength, TrapezoidalProfile  # noqa: E402
+from .driver import simulate  # noqa: E402
+from .emergency import EmergencyStop  # noqa: E402
+from .modal import modes, natural_frequencies, track_modes  # noqa: E402
+from .motion import ConstantLength, TrapezoidalProfile, profile_from_dict  # noqa: E402
 from .params import HoistParams  # noqa: E402
-from .simulate import Result, SolverConfig, simulate  # noqa: E402
-from .sweep import sweep  # noqa: E402
+from .profiles_scurve import SCurveProfile  # noqa: E402
+from .profiles_tabulated import TabulatedProfile  # noqa: E402
+from .result import Result  # noqa: E402
+from .solver import SolverConfig  # noqa: E402
 
-__version__ = "0.1.0"
+try:
+    __version__ = _version("jaxhoist")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0+unknown"
 
 __all__ = [
     "ConstantLength",
     "DriveDeviation",
+    "EmergencyStop",
     "HoistParams",
     "Result",
+    "SCurveProfile",
     "SolverConfig",
+    "TabulatedProfile",
     "TrapezoidalProfile",
-    "modes",
-    "natural_frequencies",
+    "__version__",
     "design",
     "metrics",
+    "modes",
+    "natural_frequencies",
+    "profile_from_dict",
     "simulate",
     "sweep",
+    "track_modes",
 ]

@@ -62,13 +62,22 @@ def set_field(obj, name, value):
 
 
 def as_float(value, name: str):
-    """Convert to a float64 array; a clear error for non-numeric input."""
-    if isinstance(value, (str, bytes)) or value is None:
-        raise ValueError(f"{name} must be a number or array of numbers, got {value!r}")
-    try:
+    """Convert to a float64 array; a clear error for non-numeric, boolean or complex input."""
+    if isinstance(value, (str, bytes, bool)) or value is None:
+        raise ValueError(f"{name} must be a real number or array of real numbers, got {value!r}")
+    if isinstance(value, jax.core.Tracer):
+        if jnp.iscomplexobj(value):
+            raise TypeError(f"{name} is complex; it must be real")
         return jnp.asarray(value, dtype=jnp.float64)
+    try:
+        arr = np.asarray(value)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a number or array of numbers, got {value!r}") from exc
+        raise ValueError(f"{name} must be a real number or array of real numbers, got {value!r}") from exc
+    if np.iscomplexobj(arr):
+        raise TypeError(f"{name} = {value!r} is complex; it must be real (the imaginary part would be dropped)")
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(f"{name} must be a real number or array of real numbers, got {value!r}")
+    return jnp.asarray(arr, dtype=jnp.float64)
 
 
 def check(name: str, value, rule: str, ok) -> None:

@@ -1,4 +1,4 @@
-"""Global mass, damping, stiffness and load of ropes + conveyance (MODEL.md sections 1, 3).
+"""Global mass, damping, stiffness and load of ropes + conveyance (docs/model.md).
 
 DOF layout (``Layout``): rope i occupies ``[i*2N, (i+1)*2N)`` with its N = 2n+1 longitudinal
 nodal displacements u_{i,0..2n} [m] first and its torsional angles theta_{i,0..2n} [rad]
@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .elements import Integrals, all_integrals, element_matrices, rope_element_matrices
+from .params import ROPE_FIELDS
 
 
 
@@ -47,7 +48,7 @@ class Layout(NamedTuple):
         return self.k * self.per_rope
 
 
-def _element_dofs(n: int) -> np.ndarray:
+def element_dofs(n: int) -> np.ndarray:
     """Per-rope DOF indices touched by each element, shape ``(n, 6)`` (u nodes then theta)."""
     nodes = 2 * np.arange(n)[:, None] + np.arange(3)[None, :]
     return np.concatenate([nodes, nodes + 2 * n + 1], axis=1)
@@ -69,7 +70,7 @@ class Blocks(NamedTuple):
     def rope_dense(self) -> jnp.ndarray:
         """The assembled rope matrices ``(k, 2N, 2N)`` (FEM scatter; tests and eigenproblems)."""
         k, n = self.ropes.shape[:2]
-        dofs = _element_dofs(n)
+        dofs = element_dofs(n)
         size = 2 * (2 * n + 1)
         return jnp.zeros((k, size, size), self.ropes.dtype).at[:, dofs[:, :, None], dofs[:, None, :]].add(self.ropes)
 
@@ -80,7 +81,7 @@ class Blocks(NamedTuple):
     def __matmul__(self, x):
         k, n = self.ropes.shape[:2]
         s = 2 * (2 * n + 1)
-        xr = x[: k * s].reshape(k, s)[:, _element_dofs(n)]  # (k, n, 6): static gather
+        xr = x[: k * s].reshape(k, s)[:, element_dofs(n)]  # (k, n, 6): static gather
         y = jnp.einsum("knab,knb->kna", self.ropes, xr)
         return jnp.concatenate([sum_to_nodes(y).reshape(-1), self.conv @ x[k * s:]])
 
@@ -119,7 +120,7 @@ class System(NamedTuple):
 def _rope_blocks(params, length, velocity, acceleration, n, formulation):
     """Element matrices ``(k, n, 6, 6)`` and assembled loads ``(k, 2N)`` by direct quadrature."""
     el = rope_element_matrices(params, length, velocity, acceleration, n, formulation)
-    return el.m, el.c, el.k, sum_to_nodes(el.f)
+    return el.mass, el.damping, el.stiffness, sum_to_nodes(el.load)
 
 
 def _block_diag(ropes, conv):
@@ -156,7 +157,7 @@ def _with_conveyance(params, acceleration, m, c, k, f):
     return System(Blocks(m, Mc), Blocks(c, Cc), Blocks(k, Kc), jnp.concatenate([f.reshape(-1), Fc]))
 
 
-# Each integral is a fixed matrix times monomials of (l, v, a) (MODEL.md section 2): N depends
+# Each integral is a fixed matrix times monomials of (l, v, a) (docs/model.md): N depends
 # on t only through x / l, so dx brings l, N_x 1/l, N_t v/l, N_tt v^2/l^2 and a/l.
 _MONOMIALS = {
     "A1": ("l",), "A2": ("1",), "A3": ("v",), "A4": ("1/l",), "A5": ("v/l",), "A6": ("v2/l", "a"),
@@ -207,12 +208,11 @@ def assemble(params, length, velocity, acceleration, n: int, basis: dict | None 
     # Integrals a formulation does not use are dead code that XLA removes.
     ints = {name: sum(_monomial(m, l, v, a) * basis[(name, m)] for m in monos) for name, monos in _MONOMIALS.items()}
     A = Integrals(**ints)
-    from .params import ROPE_FIELDS
-
     ropes = {name: getattr(params, name) for name in ROPE_FIELDS}
+
     def one(rope):  # A10-A13 are already zero except in the last element: delta_j = 1 here
         return jax.vmap(lambda Aj: element_matrices(Aj, 1.0, rope, l, v, a, params.m_c, params.g, params.n_ropes,
                                                     formulation))(A)
 
     el = jax.vmap(one)(ropes)
-    return _with_conveyance(params, a, el.m, el.c, el.k, sum_to_nodes(el.f))
+    return _with_conveyance(params, a, el.mass, el.damping, el.stiffness, sum_to_nodes(el.load))

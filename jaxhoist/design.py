@@ -19,11 +19,12 @@ import numpy as np
 import optax
 
 from . import metrics
-from .deviation import DriveDeviation
+from .batch import sweep
+from .deviation import DriveDeviation, radius_error_vector
+from .driver import simulate
 from .motion import TrapezoidalProfile
 from .params import HoistParams
-from .simulate import SolverConfig, simulate
-from .sweep import sweep
+from .solver import SolverConfig
 
 #: Default solver settings for design: paper discretisation, ropes tight ("off"), records every 10 ms.
 DESIGN_CONFIG = SolverConfig(n_elements=5, dt=1e-3, record_every=10, slack="off")
@@ -46,8 +47,8 @@ class XiTolerance(NamedTuple):
 
 
 def _deviation(xi, kappa_s, k):
-    xis = jnp.zeros((k,)).at[1 if k > 1 else 0].set(xi)
-    return DriveDeviation(kappa_s=kappa_s, lobes=jnp.arange(1, k + 1, dtype=jnp.float64), alpha=0.0, xi=xis)
+    return DriveDeviation(kappa_s=kappa_s, lobes=jnp.arange(1, k + 1, dtype=jnp.float64), alpha=0.0,
+                          xi=radius_error_vector(xi, k))
 
 
 def max_tolerable_xi(limit: float = 0.10, kappa_s: float = 0.0, params: HoistParams | None = None,

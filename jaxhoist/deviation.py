@@ -1,10 +1,13 @@
-"""Drive deviation at the upper rope ends (eq. 25, MODEL.md section 6)."""
+"""Drive deviation at the upper rope ends (eq. 25; docs/model.md, "Drive deviation")."""
 from __future__ import annotations
 
 import jax.numpy as jnp
 import numpy as np
 
 from ._pytree import as_float, check, pytree_dataclass, set_field
+
+#: The fields of :class:`DriveDeviation`, in pytree order.
+FIELDS = ("kappa_s", "lobes", "alpha", "xi")
 
 
 @pytree_dataclass
@@ -15,8 +18,9 @@ class DriveDeviation:
 
     kappa_s [-] out-of-roundness amplitude relative to R, lobes n_i [-] (integers >= 0),
     alpha [rad] phase, xi [-] radius-error coefficient. Each is a scalar (all ropes) or a
-    ``(k,)`` array; they are broadcast against the number of ropes at simulation time. A
-    leading batch axis ``(B, k)`` describes B designs for :func:`jaxhoist.sweep`.
+    ``(k,)`` array (one value per rope); they are broadcast against the number of ropes at
+    simulation time. Only a 2-d field ``(B, k)`` describes B designs for :func:`jaxhoist.sweep`
+    (a 1-d field is always per rope, never a batch).
     """
 
     kappa_s: jnp.ndarray = 0.0
@@ -25,31 +29,34 @@ class DriveDeviation:
     xi: jnp.ndarray = 0.0
 
     def __post_init__(self):
-        for name in ("kappa_s", "lobes", "alpha", "xi"):
-            value = as_float(getattr(self, name), name)
+        for name in FIELDS:
+            value = as_float(getattr(self, name), f"DriveDeviation.{name}")
             if value.ndim > 2:
-                raise ValueError(f"{name} has shape {tuple(value.shape)}; it must be a scalar, one value per rope "
-                                 "(k,), or (B, k) with a leading batch axis for jaxhoist.sweep")
+                raise ValueError(
+                    f"DriveDeviation.{name} has shape {tuple(value.shape)}; it must be a scalar, one value per "
+                    "rope (k,), or (B, k) with a leading batch axis for jaxhoist.sweep"
+                )
             set_field(self, name, value)
-        check("kappa_s", self.kappa_s, ">= 0", lambda x: x >= 0)
-        check("lobes", self.lobes, "integers >= 0", lambda x: (x >= 0) & (x == np.round(x)))
-        check("alpha", self.alpha, "finite", lambda x: x == x)
-        check("xi", self.xi, "finite and > -1", lambda x: x > -1)
+        check_values(self)
 
     @classmethod
-    def paper(cls, xi: float = 0.001, kappa_s: float = 1e-3, n_ropes: int = 2) -> "DriveDeviation":
-        """The paper's case: out-of-roundness on all drums, lobes n_i = i, alpha = 0, and
-        radius error ``xi`` on rope 2 only (xi_1 = 0)."""
-        xis = jnp.zeros((n_ropes,), dtype=jnp.float64)
-        if n_ropes >= 2:
-            xis = xis.at[1].set(jnp.asarray(xi, dtype=jnp.float64))
-        return cls(kappa_s=kappa_s, lobes=jnp.arange(1, n_ropes + 1, dtype=jnp.float64),
-                   alpha=0.0, xi=xis)
+    def paper(cls, xi: float = 0.001, kappa_s: float = 1e-3, n_ropes: int = 2) -> DriveDeviation:
+        """The paper's case: out-of-roundness ``kappa_s`` on all drums, lobes n_i = i, alpha = 0,
+        and radius error ``xi`` on the rope of :func:`radius_error_rope` (rope 2; rope 1 of a
+        single-rope hoist). Every field has the per-rope shape ``(n_ropes,)``, so that
+        ``jax.vmap`` over it gives ``(B, n_ropes)`` batches."""
+        k = n_ropes
+        return cls(
+            kappa_s=jnp.broadcast_to(jnp.asarray(kappa_s, dtype=jnp.float64), (k,)),
+            lobes=jnp.arange(1, k + 1, dtype=jnp.float64),
+            alpha=jnp.zeros((k,)),
+            xi=radius_error_vector(xi, k),
+        )
 
-    def for_ropes(self, k: int) -> "DriveDeviation":
+    def for_ropes(self, k: int) -> DriveDeviation:
         """Copy with every field broadcast to shape ``(k,)`` (a clear error if impossible)."""
         out = {}
-        for name in ("kappa_s", "lobes", "alpha", "xi"):
+        for name in FIELDS:
             value = getattr(self, name)
             if value.ndim == 1 and value.shape[0] != k:
                 raise ValueError(f"DriveDeviation.{name} has {value.shape[0]} values but the hoist has {k} ropes")
@@ -79,6 +86,29 @@ class DriveDeviation:
         return self.lobes * jnp.asarray(velocity)[..., None] / (2.0 * jnp.pi * R)
 
     def to_dict(self) -> dict:
-        return {name: np.asarray(getattr(self, name)).tolist() for name in ("kappa_s", "lobes", "alpha", "xi")}
+        """Plain-Python dictionary (lists for per-rope fields), e.g. for JSON metadata."""
+        return {name: np.asarray(getattr(self, name)).tolist() for name in FIELDS}
+
+
+def check_values(dev: DriveDeviation) -> None:
+    """Validate the values of every field, of any shape (batched included); skipped when traced."""
+    check("DriveDeviation.kappa_s", dev.kappa_s, ">= 0", lambda x: x >= 0)
+    check("DriveDeviation.lobes", dev.lobes, "integers >= 0", lambda x: (x >= 0) & (x == np.round(x)))
+    check("DriveDeviation.alpha", dev.alpha, "finite [rad]", lambda x: x == x)
+    check("DriveDeviation.xi", dev.xi, "finite and > -1", lambda x: x > -1)
+
+
+def radius_error_rope(n_ropes: int) -> int:
+    """Index of the rope that carries the paper's radius error: rope 2 (index 1), or rope 1 of a
+    single-rope hoist. The one rule used by :meth:`DriveDeviation.paper`, the design tools and
+    the CLI."""
+    return 1 if n_ropes > 1 else 0
+
+
+def radius_error_vector(xi, n_ropes: int) -> jnp.ndarray:
+    """``(n_ropes,)`` radius-error coefficients: ``xi`` on :func:`radius_error_rope`, 0 elsewhere."""
+    return jnp.zeros((n_ropes,), dtype=jnp.float64).at[radius_error_rope(n_ropes)].set(
+        jnp.asarray(xi, dtype=jnp.float64)
+    )
 
 

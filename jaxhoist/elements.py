@@ -1,11 +1,11 @@
 """Variable-domain three-node elements: integrals A1-A17 and element matrices.
 
 Two formulations share these integrals (``FORMULATIONS``): "paper", the Appendix (A1) of the
-paper verbatim (MODEL.md section 3), and "consistent", the Galerkin weak form of the strong
+paper verbatim (docs/model.md), and "consistent", the Galerkin weak form of the strong
 form with Kelvin-Voigt damping on the material strain rate (derivation: docs/formulation.md),
 which needs two more integrals, A16 and A17.
 
-Everything on this page follows MODEL.md sections 2-3. An element's nodes sit at fixed
+Everything on this page follows docs/model.md ("Elements"). An element's nodes sit at fixed
 fractions of l(t), so its shape functions depend on time at fixed x (N_t, N_tx, N_tt).
 Every integrand is a polynomial of degree <= 4 in the local coordinate s, so the 3-point
 Gauss-Legendre rule used here is exact.
@@ -78,11 +78,13 @@ def _fields(s, j, length, velocity, acceleration, n):
     return N, Nx, Nxx, Nt, Ntx, Ntt, x
 
 
-def _integrands(s, j, length, velocity, acceleration, n):
+def _integrands(s, j, length, velocity, acceleration, n) -> dict:
+    """The integrands of the quadrature integrals at local coordinate s, by integral name."""
     N, Nx, Nxx, Nt, Ntx, Ntt, x = _fields(s, j, length, velocity, acceleration, n)
     o = jnp.outer
-    return (o(N, N), o(Nx, N), o(N, Nt), o(Nx, Nx), o(Nx, Nt), o(N, Ntt), o(N, Ntx),
-            N, Nx, o(N, Nxx), x * Nx, o(Nx, Ntx), o(Nx, Nxx))
+    return {"A1": o(N, N), "A2": o(Nx, N), "A3": o(N, Nt), "A4": o(Nx, Nx), "A5": o(Nx, Nt), "A6": o(N, Ntt),
+            "A7": o(N, Ntx), "A8": N, "A9": Nx, "A14": o(N, Nxx), "A15": x * Nx, "A16": o(Nx, Ntx),
+            "A17": o(Nx, Nxx)}
 
 
 def element_integrals(j, length, velocity, acceleration, n: int, order: int = 3) -> Integrals:
@@ -93,11 +95,10 @@ def element_integrals(j, length, velocity, acceleration, n: int, order: int = 3)
     pts, wts = gauss_legendre(order)
     vals = jax.vmap(lambda s: _integrands(s, j, length, velocity, acceleration, n))(pts)
     jac = length / n
-    A1, A2, A3, A4, A5, A6, A7, A8, A9, A14, A15, A16, A17 = (jnp.tensordot(wts, v, axes=1) * jac for v in vals)
+    quad = {name: jnp.tensordot(wts, v, axes=1) * jac for name, v in vals.items()}
     # Point values at the lower end x = l (s = 1 of the last element; delta_j selects it).
     N, Nx, _, Nt, _, _, _ = _fields(jnp.float64(1.0), j, length, velocity, acceleration, n)
-    return Integrals(A1, A2, A3, A4, A5, A6, A7, A8, A9, N, jnp.outer(N, N), jnp.outer(N, Nt),
-                     jnp.outer(N, Nx), A14, A15, A16, A17)
+    return Integrals(**quad, A10=N, A11=jnp.outer(N, N), A12=jnp.outer(N, Nt), A13=jnp.outer(N, Nx))
 
 
 def all_integrals(length, velocity, acceleration, n: int, order: int = 3) -> Integrals:
@@ -107,19 +108,19 @@ def all_integrals(length, velocity, acceleration, n: int, order: int = 3) -> Int
 
 
 class ElementMatrices(NamedTuple):
-    """Per-element 6x6 matrices on (u_1..3, theta_1..3) and the 6-vector load."""
+    """Per-element 6x6 mass, damping and stiffness on (u_1..3, theta_1..3) and the 6-vector load."""
 
-    m: jnp.ndarray
-    c: jnp.ndarray
-    k: jnp.ndarray
-    f: jnp.ndarray
+    mass: jnp.ndarray
+    damping: jnp.ndarray
+    stiffness: jnp.ndarray
+    load: jnp.ndarray
 
 
 def _block(uu, uth, thu, thth):
     return jnp.block([[uu, uth], [thu, thth]])
 
 
-def element_matrices(A: Integrals, delta, rope, length, velocity, acceleration, m_c, g, k_ropes,
+def element_matrices(A: Integrals, delta, rope, length, velocity, acceleration, m_c, g, n_ropes,
                      formulation: str = "paper") -> ElementMatrices:
     """Element matrices of one rope and one element in ``formulation`` ("paper" or "consistent").
 
@@ -131,32 +132,32 @@ def element_matrices(A: Integrals, delta, rope, length, velocity, acceleration, 
     ``delta`` is 1.0 for the last element and 0.0 otherwise (the paper's kappa).
     """
     if formulation == "paper":
-        return _paper_matrices(A, delta, rope, length, velocity, acceleration, m_c, g, k_ropes)
+        return _paper_matrices(A, delta, rope, length, velocity, acceleration, m_c, g, n_ropes)
     if formulation == "consistent":
-        return _consistent_matrices(A, rope, length, velocity, acceleration, m_c, g, k_ropes)
+        return _consistent_matrices(A, rope, length, velocity, acceleration, m_c, g, n_ropes)
     raise ValueError(f"formulation = {formulation!r} is invalid; it must be one of {FORMULATIONS}")
 
 
-def _static_loads(A, rho, length, acceleration, m_c, g, k_ropes, Qc, Qa):
+def _static_loads(A, rho, length, acceleration, m_c, g, n_ropes, Qc, Qa):
     """Loads shared by both formulations: gravity, the frame's acceleration and the static
     tension T_c = rho g (l - x) + m_c g / k (eq. 4) and torque M_c = T_c Qc / Qa (eq. 5),
     i.e. ∫N^T rho (g - a) - ∫N_x^T T_c and -∫N_x^T M_c."""
     l, a = length, acceleration
-    tension = (rho * g * l + m_c * g / k_ropes) * A.A9 - rho * g * A.A15  # ∫N_x^T T_c
+    tension = (rho * g * l + m_c * g / n_ropes) * A.A9 - rho * g * A.A15  # ∫N_x^T T_c
     return rho * (g - a) * A.A8 - tension, -tension * Qc / Qa
 
 
-def _paper_matrices(A, delta, rope, length, velocity, acceleration, m_c, g, k_ropes):
-    """The Appendix (A1) verbatim (MODEL.md section 3)."""
+def _paper_matrices(A, delta, rope, length, velocity, acceleration, m_c, g, n_ropes):
+    """The Appendix (A1) verbatim (docs/model.md)."""
     l, v, a = length, velocity, acceleration
-    rho, J, Qa, Qb, Qc, Qd = (rope[k] for k in ("rho", "J", "Qa", "Qb", "Qc", "Qd"))
+    rho, J, Qa, Qb, Qc, Qd = (rope[name] for name in ("rho", "J", "Qa", "Qb", "Qc", "Qd"))
     zu, zt = rope["zeta_u"], rope["zeta_th"]
     A2T = A.A2.T
     # Kinetic parts shared by the longitudinal (rho) and torsional (J) blocks.
     c_kin = 2 * A.A3 + 2 * v * A2T - v * A.A2 + delta * v * A.A11
     k_kin = (A.A6 + 2 * v * A.A7 + a * A2T + v**2 * A.A14 - v**2 * A.A4 - v * A.A5
              + delta * (v * A.A12 + v**2 * A.A13))
-    f_u, f_th = _static_loads(A, rho, l, a, m_c, g, k_ropes, Qc, Qa)
+    f_u, f_th = _static_loads(A, rho, l, a, m_c, g, n_ropes, Qc, Qa)
     f_u = f_u + rho * v**2 * A.A9 - delta * rho * v**2 * A.A10
 
     c_u = rho * c_kin + zu * Qa * A2T
@@ -166,11 +167,11 @@ def _paper_matrices(A, delta, rope, length, velocity, acceleration, m_c, g, k_ro
 
     k_sym = 0.5 * (Qb + Qc) * A.A4
     c = _block(c_u, zu * Qb * A2T, zt * Qc * A2T, c_th)
-    k = _block(k_u, k_sym + zu * Qb * A.A7, k_sym + zt * Qc * A.A7, k_th)
-    return _assembled(rho, J, A, c, k, f_u, f_th)
+    stiffness = _block(k_u, k_sym + zu * Qb * A.A7, k_sym + zt * Qc * A.A7, k_th)
+    return _assembled(rho, J, A, c, stiffness, f_u, f_th)
 
 
-def _consistent_matrices(A, rope, length, velocity, acceleration, m_c, g, k_ropes):
+def _consistent_matrices(A, rope, length, velocity, acceleration, m_c, g, n_ropes):
     """Galerkin projection of rho D2u/Dt2 = d/dx(T_d + zeta_u (Qa D eps/Dt + Qb D phi/Dt)) and
     J D2theta/Dt2 = d/dx(M_d + zeta_th (Qc D eps/Dt + Qd D phi/Dt)) (docs/formulation.md).
 
@@ -182,12 +183,12 @@ def _consistent_matrices(A, rope, length, velocity, acceleration, m_c, g, k_rope
     x = l is a material point (the rope end), so there are no boundary (delta_j) terms.
     """
     l, v, a = length, velocity, acceleration
-    rho, J, Qa, Qb, Qc, Qd = (rope[k] for k in ("rho", "J", "Qa", "Qb", "Qc", "Qd"))
+    rho, J, Qa, Qb, Qc, Qd = (rope[name] for name in ("rho", "J", "Qa", "Qb", "Qc", "Qd"))
     zu, zt = rope["zeta_u"], rope["zeta_th"]
     c_kin = 2 * A.A3 + 2 * v * A.A2.T
     k_kin = A.A6 + 2 * v * A.A7 + a * A.A2.T + v**2 * A.A14
     rate = A.A16 + v * A.A17  # ∫N_x^T (N_tx + v N_xx): the q part of D eps / Dt
-    f_u, f_th = _static_loads(A, rho, l, a, m_c, g, k_ropes, Qc, Qa)
+    f_u, f_th = _static_loads(A, rho, l, a, m_c, g, n_ropes, Qc, Qa)
 
     def stress(Q, zeta):
         """Elastic + Kelvin-Voigt blocks of one stiffness coefficient Q: (c, k)."""
@@ -196,14 +197,14 @@ def _consistent_matrices(A, rope, length, velocity, acceleration, m_c, g, k_rope
     (cuu, kuu), (cut, kut) = stress(Qa, zu), stress(Qb, zu)
     (ctu, ktu), (ctt, ktt) = stress(Qc, zt), stress(Qd, zt)
     c = _block(rho * c_kin + cuu, cut, ctu, J * c_kin + ctt)
-    k = _block(rho * k_kin + kuu, kut, ktu, J * k_kin + ktt)
-    return _assembled(rho, J, A, c, k, f_u, f_th)
+    stiffness = _block(rho * k_kin + kuu, kut, ktu, J * k_kin + ktt)
+    return _assembled(rho, J, A, c, stiffness, f_u, f_th)
 
 
-def _assembled(rho, J, A, c, k, f_u, f_th):
+def _assembled(rho, J, A, damping, stiffness, f_u, f_th):
     m_u = rho * A.A1
     z = jnp.zeros_like(m_u)
-    return ElementMatrices(_block(m_u, z, z, J * A.A1), c, k, jnp.concatenate([f_u, f_th]))
+    return ElementMatrices(_block(m_u, z, z, J * A.A1), damping, stiffness, jnp.concatenate([f_u, f_th]))
 
 
 def rope_element_matrices(params, length, velocity, acceleration, n: int,
@@ -217,11 +218,10 @@ def rope_element_matrices(params, length, velocity, acceleration, n: int,
     A = all_integrals(length, velocity, acceleration, n)
     delta = (jnp.arange(n) == n - 1).astype(jnp.float64)
     ropes = {name: getattr(params, name) for name in ROPE_FIELDS}
-    k = params.n_ropes
 
     def one(rope):
         return jax.vmap(lambda Aj, dj: element_matrices(Aj, dj, rope, length, velocity, acceleration,
-                                                        params.m_c, params.g, k,
+                                                        params.m_c, params.g, params.n_ropes,
                                                         formulation))(A, delta)
 
     return jax.vmap(one)(ropes)

@@ -1,13 +1,22 @@
 """Scalar design metrics of a simulated descent (tension imbalance, slack, peaks).
 
 Every metric accepts a single ``Result`` (fields ``(steps, k)``) or a batched one (leading
-batch axes ``(..., steps, k)``) and returns an array of the batch shape. Samples before
-``settle`` [s] are excluded (the start-up transient from the static state).
+batch axes ``(..., steps, k)``) and returns arrays of the batch shape (per-rope metrics: ``(..., k)``);
+they are jit-able. Samples before ``settle`` [s] are excluded (the start-up transient from the
+static state). Host-side (numpy) metrics, the resonance margin and the JSON :func:`summary` live in
+:mod:`jaxhoist.metrics_summary` and are re-exported here.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any, NamedTuple
+
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+if TYPE_CHECKING:  # annotations only
+    from .params import HoistParams
+    from .result import Result
 
 #: Default settling time excluded from the metrics [s].
 SETTLE = 5.0
@@ -20,6 +29,11 @@ def _late(res, settle):
     if not isinstance(res.t, jax.core.Tracer) and not bool(jnp.all(jnp.any(late, axis=-1))):
         raise ValueError(f"settle = {settle:g} s leaves no samples: the run ends at t = {float(jnp.max(res.t)):g} s")
     return late
+
+
+def settled(res, settle: float = SETTLE):
+    """Boolean ``(..., steps)``: the samples at or after ``settle`` [s]; ValueError if a run has none."""
+    return _late(res, settle)
 
 
 def _smooth_max(x, where, sharpness, axis):
@@ -53,7 +67,7 @@ def tension_imbalance(res, smooth: bool = False, settle: float = SETTLE, sharpne
     mean = jnp.mean(T, axis=-1, keepdims=True)
     dev = jnp.sqrt((T - mean) ** 2 + (1e-9 * mean) ** 2) / mean  # smooth |.| at 0
     k = T.shape[-1]
-    flat = dev.reshape(dev.shape[:-2] + (-1,))
+    flat = dev.reshape((*dev.shape[:-2], -1))
     where = jnp.repeat(late, k, axis=-1)
     return _smooth_max(flat, where, sharpness, axis=-1)
 
@@ -77,3 +91,277 @@ def peak_tension(res, settle: float = SETTLE):
     """Largest bottom tension of any rope after ``settle`` [N]."""
     late = _late(res, settle)[..., None]
     return jnp.max(jnp.where(late, res.tension_bottom, -jnp.inf), axis=(-2, -1))
+
+
+# --------------------------------------------------------------------------------------------
+# Per-rope extremes, dynamic factor, deviation from the mean (batched and jit-able)
+# --------------------------------------------------------------------------------------------
+
+ENDS = ("bottom", "top", "both")
+
+
+class Extreme(NamedTuple):
+    """A per-rope extreme: ``value`` ``(..., k)`` and the ``time`` ``(..., k)`` [s] it occurs."""
+
+    value: jnp.ndarray
+    time: jnp.ndarray
+
+
+def _tension(res, end: str):
+    """``(..., steps, k)`` tension [N] at ``end``: "bottom" (x = l), "top" (x = 0) or "both" (the larger)."""
+    if end == "bottom":
+        return res.tension_bottom
+    if end == "top":
+        return res.tension_top
+    if end == "both":
+        return jnp.maximum(res.tension_bottom, res.tension_top)
+    raise ValueError(f"end = {end!r} is invalid; it must be one of {', '.join(map(repr, ENDS))}")
+
+
+def _extreme(x, t, where, largest: bool) -> Extreme:
+    """Max (or min) over the time axis -2 of ``x`` ``(..., steps, k)`` where ``where``, and its time."""
+    xm = jnp.where(where, x, -jnp.inf if largest else jnp.inf)
+    idx = (jnp.argmax if largest else jnp.argmin)(xm, axis=-2)[..., None, :]
+    times = jnp.broadcast_to(t[..., :, None], x.shape)
+    value = jnp.take_along_axis(xm, idx, axis=-2)[..., 0, :]
+    return Extreme(value, jnp.take_along_axis(times, idx, axis=-2)[..., 0, :])
+
+
+def peak_tension_per_rope(res: Result, settle: float = SETTLE, end: str = "bottom") -> Extreme:
+    """Largest tension of each rope after ``settle`` [N] and when [s], each ``(..., k)``.
+
+    Args:
+        res: a ``Result`` (fields ``(..., steps, k)``).
+        settle: samples before this time [s] are excluded.
+        end: "bottom" (at the conveyance, x = l), "top" (at the drum, x = 0, which carries the
+            rope weight) or "both" (the larger of the two at each sample).
+    """
+    return _extreme(_tension(res, end), res.t, _late(res, settle)[..., None], largest=True)
+
+
+def min_tension(res: Result, settle: float = SETTLE, end: str = "bottom") -> Extreme:
+    """Smallest tension of each rope after ``settle`` [N] and when [s], each ``(..., k)``.
+
+    A value <= 0 at the bottom means the rope went slack. ``end`` as :func:`peak_tension_per_rope`.
+    """
+    return _extreme(_tension(res, end), res.t, _late(res, settle)[..., None], largest=False)
+
+
+def load_range(res: Result, settle: float = SETTLE, end: str = "bottom") -> jnp.ndarray:
+    """Tension range max_t T_i - min_t T_i of each rope after ``settle`` [N], ``(..., k)``."""
+    return peak_tension_per_rope(res, settle, end).value - min_tension(res, settle, end).value
+
+
+class DynamicFactor(NamedTuple):
+    """``factor`` ``(..., k)`` [-], its ``time`` ``(..., k)`` [s], and ``went_slack`` ``(..., k)`` bool."""
+
+    factor: jnp.ndarray
+    time: jnp.ndarray
+    went_slack: jnp.ndarray
+
+
+def dynamic_factor(res: Result, params: HoistParams | None = None, static_tension: Any = None, settle: float = SETTLE,
+                   end: str = "bottom") -> DynamicFactor:
+    """Peak tension over the static tension at the same place, per rope: max_t T_i(t) / T_s,i(t) [-].
+
+    Args:
+        res: a ``Result`` (fields ``(..., steps, k)``).
+        params: ``HoistParams``, used for the default static tension.
+        static_tension: the static tension [N]: a scalar, ``(k,)`` or anything broadcasting
+            against ``(..., steps, k)``. Default (needs ``params``): at the bottom, the static
+            share of the load m_c g / k; at the top, m_c g / k + rho_i g l(t) (the rope weight
+            added; it grows with the paid-out length).
+        settle: samples before this time [s] are excluded.
+        end: "bottom" or "top".
+
+    Returns:
+        The factor (1 = static; 2 = twice the static load), the time of the peak ratio, and
+        whether the rope went slack after ``settle`` (then the factor includes the snap load of
+        re-tightening, see :func:`slack_episodes`).
+    """
+    if end not in ("bottom", "top"):
+        raise ValueError(f"end = {end!r} is invalid; it must be 'bottom' or 'top'")
+    if static_tension is None:
+        if params is None:
+            raise ValueError("dynamic_factor needs params (for m_c g / k) or an explicit static_tension [N]")
+        static_tension = params.m_c * params.g / params.n_ropes
+        if end == "top":
+            static_tension = static_tension + params.rho * params.g * res.length[..., None]
+    late = _late(res, settle)[..., None]
+    peak = _extreme(_tension(res, end) / static_tension, res.t, late, largest=True)
+    return DynamicFactor(peak.value, peak.time, jnp.any(res.slack & late, axis=-2))
+
+
+class TensionDeviation(NamedTuple):
+    """Largest |T_i - mean_j T_j| / mean_j T_j of the bottom tensions after the settling time.
+
+    per_rope, per_rope_time: ``(..., k)`` [-], [s]; overall, time: ``(...)`` [-], [s];
+    rope: ``(...)`` index (0-based) of the rope with the overall maximum.
+    """
+
+    per_rope: jnp.ndarray
+    per_rope_time: jnp.ndarray
+    overall: jnp.ndarray
+    time: jnp.ndarray
+    rope: jnp.ndarray
+
+
+def tension_deviation(res: Result, settle: float = SETTLE) -> TensionDeviation:
+    """Each rope's largest relative deviation from the mean bottom tension, and when [-, s].
+
+    ``overall`` equals :func:`tension_imbalance` (hard).
+    """
+    T = res.tension_bottom
+    mean = jnp.mean(T, axis=-1, keepdims=True)
+    per = _extreme(jnp.abs(T - mean) / mean, res.t, _late(res, settle)[..., None], largest=True)
+    rope = jnp.argmax(per.value, axis=-1)
+
+    def pick(x):
+        return jnp.take_along_axis(x, rope[..., None], axis=-1)[..., 0]
+
+    return TensionDeviation(per.value, per.time, pick(per.value), pick(per.time), rope)
+
+
+def breaking_force_of(params: Any, breaking_force: Any = None) -> Any:
+    """``breaking_force`` [N] if given, else ``params.breaking_force`` if the parameters have one
+    that is set (not None, not all NaN); None when neither is known (no safety factor)."""
+    if breaking_force is None:
+        breaking_force = getattr(params, "breaking_force", None)
+    if breaking_force is not None and bool(np.all(np.isnan(np.asarray(breaking_force, dtype=float)))):
+        return None
+    return breaking_force
+
+
+def safety_factor(res: Result, breaking_force: Any, settle: float = SETTLE) -> jnp.ndarray:
+    """Rope safety factor: breaking force over the peak tension of each rope [-], ``(..., k)``.
+
+    The peak is taken over both recorded ends (the top carries the rope weight) after ``settle``.
+
+    Args:
+        res: a ``Result``.
+        breaking_force: the ropes' minimum breaking force [N], a scalar or ``(k,)``. There is
+            no default: it is a property of the rope the user specifies.
+    """
+    if breaking_force is None:
+        raise ValueError("safety_factor needs the ropes' breaking force [N] (a scalar or one per rope)")
+    return jnp.asarray(breaking_force, dtype=jnp.float64) / peak_tension_per_rope(res, settle, "both").value
+
+
+# --------------------------------------------------------------------------------------------
+# Conveyance motion
+# --------------------------------------------------------------------------------------------
+
+class ConveyanceMotion(NamedTuple):
+    """Extremes of the conveyance's absolute vertical motion (each of shape ``(...)``).
+
+    peak_acceleration [m/s^2]: max |a(t) + d2u_c/dt2|, at peak_acceleration_time [s].
+    peak_deceleration [m/s^2]: the largest acceleration against the direction of travel (the
+      last direction of travel once the drum has stopped), at peak_deceleration_time [s];
+      NaN if the conveyance never moves.
+    mean_deceleration [m/s^2]: its mean over the samples where the drum slows down
+      (a v < 0); NaN if it never does.
+    peak_jerk [m/s^3]: max |d/dt| of the recorded absolute acceleration (finite differences
+      between samples, so it depends on the recording interval), at peak_jerk_time [s]
+      (the midpoint of the interval).
+    """
+
+    peak_acceleration: jnp.ndarray
+    peak_acceleration_time: jnp.ndarray
+    peak_deceleration: jnp.ndarray
+    peak_deceleration_time: jnp.ndarray
+    mean_deceleration: jnp.ndarray
+    peak_jerk: jnp.ndarray
+    peak_jerk_time: jnp.ndarray
+
+
+def _max_at(x, where, t):
+    x = jnp.where(where, x, -jnp.inf)
+    i = jnp.argmax(x, axis=-1)[..., None]
+    ok = jnp.any(where, axis=-1)
+    return (jnp.where(ok, jnp.take_along_axis(x, i, -1)[..., 0], jnp.nan),
+            jnp.where(ok, jnp.take_along_axis(t, i, -1)[..., 0], jnp.nan))
+
+
+def conveyance_motion(res: Result, profile: Any, settle: float = 0.0) -> ConveyanceMotion:
+    """Peak absolute acceleration, deceleration and jerk of the conveyance (see :class:`ConveyanceMotion`).
+
+    Args:
+        res: a ``Result`` (``t`` ``(..., steps)``, ``conveyance_acc`` ``(..., steps, 3)``).
+        profile: the hoisting profile of the run (its ``kinematics(t)`` gives a(t), v(t)).
+        settle: samples before this time [s] are excluded (default 0: the start of the motion counts).
+    """
+    t = res.t
+    _, v, a = (jnp.broadcast_to(x, t.shape) for x in profile.kinematics(t))
+    acc = a + res.conveyance_acc[..., 0]
+    late = _late(res, settle)
+    peak, t_peak = _max_at(jnp.abs(acc), late, t)
+    idx = jnp.where(v != 0, jnp.arange(t.shape[-1]), -1)
+    last = jax.lax.cummax(idx, axis=idx.ndim - 1)
+    direction = jnp.where(last >= 0, jnp.sign(jnp.take_along_axis(v, jnp.maximum(last, 0), -1)), 0.0)
+    dec = -direction * acc
+    moving = late & (direction != 0)
+    peak_dec, t_dec = _max_at(dec, moving, t)
+    slowing = late & (a * v < 0)
+    mean_dec = jnp.sum(jnp.where(slowing, dec, 0.0), axis=-1) / jnp.sum(slowing, axis=-1)
+    jerk = jnp.abs(jnp.diff(acc, axis=-1) / jnp.diff(t, axis=-1))
+    peak_jerk, t_jerk = _max_at(jerk, late[..., 1:] & late[..., :-1], 0.5 * (t[..., 1:] + t[..., :-1]))
+    return ConveyanceMotion(peak, t_peak, peak_dec, t_dec, mean_dec, peak_jerk, t_jerk)
+
+
+def tolerance_units(t_xi: Any, t_kappa: Any, R: Any) -> dict:
+    """Dimensionless drum errors (or tolerances) in the units a drum manufacturer uses [mm].
+
+    The drums pay out e = kappa_s R sin(n (l - l0) / R + alpha) + xi (l - l0):
+
+    - ``xi`` is a relative radius error, dR / R = xi: a radius error of xi R, a diameter error
+      of 2 xi R, and xi metres of extra rope paid out per metre of travel (1000 xi mm/m);
+    - ``kappa_s`` is an out-of-roundness amplitude: the radius varies as R (1 + kappa_s sin(n phi)),
+      an amplitude of kappa_s R and a roundness (largest minus smallest radius) of 2 kappa_s R.
+
+    Args:
+        t_xi: radius-error coefficient, or a tolerance on it [-] (scalar or array).
+        t_kappa: out-of-roundness amplitude, or a tolerance on it [-] (scalar or array).
+        R: drum radius [m].
+
+    Returns:
+        ``radius_mm``, ``diameter_mm``, ``payout_mm_per_m``, ``out_of_roundness_amplitude_mm`` and
+        ``roundness_mm``: floats, or numpy arrays for array input.
+    """
+    t_xi, t_kappa, R = (np.asarray(x, dtype=float) for x in (t_xi, t_kappa, R))
+    out = {"radius_mm": 1e3 * t_xi * R, "diameter_mm": 2e3 * t_xi * R, "payout_mm_per_m": 1e3 * t_xi,
+           "out_of_roundness_amplitude_mm": 1e3 * t_kappa * R, "roundness_mm": 2e3 * t_kappa * R}
+    return {key: (float(v) if v.ndim == 0 else v) for key, v in out.items()}
+
+
+# Re-exported: the host-side metrics build on the ones above, so they are imported last.
+from .metrics_summary import ResonanceMargin, SlackEpisodes, resonance_margin, slack_episodes, summary  # noqa: E402
+
+__all__ = [
+    "ENDS",
+    "SETTLE",
+    "SHARPNESS",
+    "ConveyanceMotion",
+    "DynamicFactor",
+    "Extreme",
+    "ResonanceMargin",
+    "SlackEpisodes",
+    "TensionDeviation",
+    "breaking_force_of",
+    "conveyance_motion",
+    "dynamic_factor",
+    "imbalance_series",
+    "load_range",
+    "min_tension",
+    "min_tension_ratio",
+    "peak_tension",
+    "peak_tension_per_rope",
+    "resonance_margin",
+    "safety_factor",
+    "settled",
+    "slack_episodes",
+    "slack_fraction",
+    "summary",
+    "tension_deviation",
+    "tension_imbalance",
+    "tolerance_units",
+]

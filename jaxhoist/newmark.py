@@ -1,4 +1,4 @@
-"""Newmark-beta and generalized-alpha time stepping of the constrained system (MODEL.md sections 4-5).
+"""Newmark-beta and generalized-alpha time stepping of the constrained system (docs/model.md, "Time stepping").
 
 The equations M Q'' + C Q' + K Q = F + G^T lambda, G Q = b(t) are enforced at t_{n+1}
 with the matrices at t_{n+1}; positions satisfy the constraints exactly at every step.
@@ -21,14 +21,19 @@ it reproduces average-acceleration Newmark to round-off (a_n = A_n). Eliminating
 gives the Newmark step for A_{n+1} with shifted predictors and the effective constants
 beta' = beta (1 - alpha_f) / (1 - alpha_m), gamma' = gamma (1 - alpha_f) / (1 - alpha_m): the
 same KKT system (M + gamma' dt C + beta' dt^2 K) A - G^T lambda = ..., solved by
-:func:`jaxhoist.constraints.solve_kkt`.
+:func:`jaxhoist.kkt.solve_kkt`. Its matrix depends on the parameters, l, v, a and dt only, so
+its factorisation (:func:`jaxhoist.kkt.factor` of :func:`step_matrix`) can be computed once and
+passed in (``factor=``): shared by designs, Newton iterations and right-hand sides.
 """
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax.numpy as jnp
+
 from .assembly import Blocks, combine
-from .constraints import solve_kkt
+from .constraints import ConstraintRows
+from .kkt import solve_kkt
 
 
 class Coefficients(NamedTuple):
@@ -118,46 +123,98 @@ def compliance(stiffness, dt, beta):
     return 1.0 / (stiffness * beta * dt**2)
 
 
-def _combine(*terms):
+class Kinematics(NamedTuple):
+    """The integrated quantities of one instant, each ``(D,)``.
+
+    Attributes:
+        Q: Displacements [m, rad].
+        V: Velocities [m/s, rad/s].
+        A: True accelerations Q''(t_n) (the equation of motion holds with them).
+        A_alg: Algorithmic acceleration a_n of generalized-alpha (equal to A for Newmark).
+    """
+
+    Q: jnp.ndarray
+    V: jnp.ndarray
+    A: jnp.ndarray
+    A_alg: jnp.ndarray
+
+
+def combine_matrices(*terms):
+    """Linear combination of ``(coefficient, matrix)`` pairs: ``Blocks`` or dense arrays."""
     if isinstance(terms[0][1], Blocks):
         return combine(*terms)
     return sum(c * B for c, B in terms)  # dense matrices (small reference systems, tests)
 
 
-def step_acceleration(system, G, b, weights, comp, Qp, Vp, dt, beta, gamma):
-    """Solve for A_{n+1} and lambda_{n+1} given the predictors and b = b(t_{n+1}).
+def step_matrix(system, dt, beta, gamma):
+    """The step's matrix M + gamma dt C + beta dt^2 K (``Blocks`` or dense, like ``system``)."""
+    M, C, K, _ = system
+    return combine_matrices((1.0, M), (gamma * dt, C), (beta * dt**2, K))
 
-        (M + gamma dt C + beta dt^2 K) A - G^T lambda = F - C Vp - K Qp
-        blended rows:  G (Qp + beta dt^2 A) = b
 
-    For generalized-alpha pass the predictors of :func:`alpha_predict` and beta', gamma'.
-    ``system`` = (M, C, K, F) with ``Blocks`` (structured solve) or dense matrices.
+def step_acceleration(system, rows: ConstraintRows, Qp, Vp, dt, beta, gamma, factor=None):
+    """Solve for A_{n+1} and lambda_{n+1} given the predictors and the rows at t_{n+1}.
+
+    Solves ``(M + gamma dt C + beta dt^2 K) A - G^T lambda = F - C Vp - K Qp`` with the
+    blended rows ``G (Qp + beta dt^2 A) = b``. For generalized-alpha pass the predictors of
+    :func:`alpha_predict` and beta', gamma'.
+
+    Args:
+        system: ``(M, C, K, F)`` with ``Blocks`` (structured solve) or dense matrices.
+        rows: Constraint rows at t_{n+1} (``rows.compliance`` built with this ``beta``).
+        Qp, Vp: Predictors ``(D,)``.
+        dt: Step [s]. beta, gamma: Effective Newmark constants.
+        factor: Optional :class:`jaxhoist.kkt.KKTFactor` of :func:`step_matrix` (same dt,
+            beta, gamma); None: formed here.
+
+    Returns:
+        ``(A, lam)``: accelerations ``(D,)`` and multipliers ``(4k,)`` [N, N m].
     """
-    M, C, K, F = system
-    Keff = _combine((1.0, M), (gamma * dt, C), (beta * dt**2, K))
-    return solve_kkt(Keff, F - C @ Vp - K @ Qp, G, weights, comp, (b - G @ Qp) / (beta * dt**2))
+    _, C, K, F = system
+    target = (rows.b - rows.G @ Qp) / (beta * dt**2)
+    A = step_matrix(system, dt, beta, gamma) if factor is None else factor
+    return solve_kkt(A, F - C @ Vp - K @ Qp, rows._replace(b=target))
 
 
-def step(system, G, b, weights, comp, Q, V, A, A_alg, dt, co: Coefficients):
-    """One constrained step t_n -> t_{n+1} with the matrices and b at t_{n+1}.
+def step(system, rows: ConstraintRows, state: Kinematics, dt, co: Coefficients):
+    """One constrained step t_n -> t_{n+1} with the matrices and rows at t_{n+1}.
 
-    Returns Q_{n+1}, V_{n+1}, A_{n+1} (true acceleration), a_{n+1} (algorithmic) and
-    lambda_{n+1} (physical multipliers at t_{n+1}). ``comp`` must be built with ``co.beta_eff``.
+    Args:
+        system: ``(M, C, K, F)`` at t_{n+1}.
+        rows: Constraint rows at t_{n+1}; ``rows.compliance`` built with ``co.beta_eff``.
+        state: :class:`Kinematics` at t_n.
+        dt: Step [s].
+        co: Integrator constants.
+
+    Returns:
+        ``(Kinematics at t_{n+1}, lam)``: lam the physical multipliers at t_{n+1} ``(4k,)``.
     """
     be, ge = co.beta_eff, co.gamma_eff
-    Qp, Vp = alpha_predict(Q, V, A, A_alg, dt, co)
-    A1, lam = step_acceleration(system, G, b, weights, comp, Qp, Vp, dt, be, ge)
+    Qp, Vp = alpha_predict(state.Q, state.V, state.A, state.A_alg, dt, co)
+    A1, lam = step_acceleration(system, rows, Qp, Vp, dt, be, ge)
     Q1, V1 = correct(Qp, Vp, A1, dt, be, ge)
-    return Q1, V1, A1, algorithmic_acceleration(A, A_alg, A1, co), lam
+    return Kinematics(Q1, V1, A1, algorithmic_acceleration(state.A, state.A_alg, A1, co)), lam
 
 
-def consistent_acceleration(system, G, b, ddb, weights, comp, Q, V, dt, beta):
+def consistent_acceleration(system, rows: ConstraintRows, ddb, Q, V, dt, beta, factor=None):
     """Accelerations and multipliers consistent with (Q, V) at one instant (a restart).
 
-    Exact rows use G A = d2b/dt2. A compliant row (0 < w < 1) uses the same implicit form
-    as the step with Qp = Q, i.e. the link force at Q plus O(beta dt^2) of its rate: this
-    keeps one code path and is exact for the 0/1 masks of "hard" and "off". ``beta``: the
-    step's effective beta'. A restart also sets the algorithmic acceleration to this A.
+    Exact rows use G A = d2b/dt2. A compliant row (0 < w < 1) uses the same implicit form as
+    the step with Qp = Q, i.e. the link force at Q plus O(beta dt^2) of its rate: one code
+    path, exact for the 0/1 masks of "hard" and "off". A restart also sets the algorithmic
+    acceleration to this A.
+
+    Args:
+        system: ``(M, C, K, F)`` at the instant.
+        rows: Constraint rows at the instant (``rows.b`` the positions' targets).
+        ddb: d2b/dt2 ``(4k,)``.
+        Q, V: State ``(D,)``.
+        dt: Step [s]; beta: the step's effective beta'.
+        factor: Optional :class:`jaxhoist.kkt.KKTFactor` of M; None: M itself is solved with.
+
+    Returns:
+        ``(A, lam)``.
     """
     M, C, K, F = system
-    return solve_kkt(M, F - C @ V - K @ Q, G, weights, comp, ddb - (G @ Q - b) / (beta * dt**2))
+    target = ddb - (rows.G @ Q - rows.b) / (beta * dt**2)
+    return solve_kkt(M if factor is None else factor, F - C @ V - K @ Q, rows._replace(b=target))

@@ -1,4 +1,4 @@
-"""Physical parameters of a parallel hoist (MODEL.md section 7, Table 1)."""
+"""Physical parameters of a parallel hoist (Table 1 of the paper; docs/model.md)."""
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -47,7 +47,7 @@ class HoistParams:
       c_c [N s/m] guide stiffness and damping, r1, r2 [m] guide lever arms, d [m] distance
       between adjacent ropes, R [m] drum radius, g [m/s^2] gravity.
     ``n_ropes`` (k) is static. Rope i is attached at s_i d from the conveyance centre,
-    s_i = (k + 1)/2 - i (MODEL.md section 4).
+    s_i = (k + 1)/2 - i (docs/model.md).
     """
 
     rho: jnp.ndarray
@@ -81,17 +81,11 @@ class HoistParams:
             if value.ndim != 0:
                 raise ValueError(f"{name} has shape {tuple(value.shape)}; it must be a scalar")
             set_field(self, name, value)
-        for name, (rule, ok) in _RULES.items():
-            check(name, getattr(self, name), rule, ok)
-        # Costello's stiffness must be positive definite, or the rope has no stable rest state.
-        check("Qa*Qd - Qb*Qc", self.Qa * self.Qd - self.Qb * self.Qc,
-              "> 0 (Qa Qd > Qb Qc: a positive-definite rope)", lambda x: x > 0)
-        check("Qa*Qd - ((Qb+Qc)/2)^2", self.Qa * self.Qd - 0.25 * (self.Qb + self.Qc) ** 2,
-              "> 0 (the symmetric stiffness of eq. (3) must be positive definite)", lambda x: x > 0)
+        check_values(self)
 
     @classmethod
     def paper(cls, n_ropes: int = 2, **overrides) -> "HoistParams":
-        """Table 1 of the paper (decimal points restored as in MODEL.md section 7).
+        """Table 1 of the paper (decimal points restored, docs/model.md).
 
         With ``n_ropes != 2`` every rope gets the paper's rope values and the conveyance is
         unchanged (each rope carries ``m_c / k``). ``overrides`` replace any field.
@@ -105,6 +99,11 @@ class HoistParams:
         return cls(n_ropes=n_ropes, **values)
 
     @property
+    def static_tension(self) -> jnp.ndarray:
+        """The conveyance's share per rope, m_c g / k [N]: each rope's static tension at x = l."""
+        return self.m_c * self.g / self.n_ropes
+
+    @property
     def offsets(self) -> jnp.ndarray:
         """Dimensionless attachment offsets s_i = (k+1)/2 - i, shape ``(k,)``."""
         k = self.n_ropes
@@ -116,3 +115,19 @@ class HoistParams:
         out.update({name: float(getattr(self, name)) for name in SCALAR_FIELDS})
         out["n_ropes"] = self.n_ropes
         return out
+
+
+def check_values(params: HoistParams) -> None:
+    """Validate the values of every field, of any shape (batched included); skipped when traced.
+
+    Raises:
+        ValueError: Naming the field, its value and the allowed range.
+    """
+    for name, (rule, ok) in _RULES.items():
+        check(f"HoistParams.{name}", getattr(params, name), rule, ok)
+    # Costello's stiffness must be positive definite, or the rope has no stable rest state.
+    p = params
+    check("HoistParams Qa*Qd - Qb*Qc", p.Qa * p.Qd - p.Qb * p.Qc,
+          "> 0 (Qa Qd > Qb Qc: a positive-definite rope)", lambda x: x > 0)
+    check("HoistParams Qa*Qd - ((Qb+Qc)/2)^2", p.Qa * p.Qd - 0.25 * (p.Qb + p.Qc) ** 2,
+          "> 0 (the symmetric stiffness of eq. (3) must be positive definite)", lambda x: x > 0)

@@ -7,7 +7,7 @@ matplotlib.use("Agg", force=False)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .reproduce import KINDS, lowest_by_kind  # noqa: E402
+from .modal import KINDS, lowest_by_kind  # noqa: E402
 
 
 def profile_figure(profile, t_end=None):

@@ -1,10 +1,14 @@
-"""Reproduction of the paper's Figures 4-8: the three radius-error cases and Figure 8."""
+"""Reproduction of the paper's Figures 4-8: the three radius-error cases and Figure 8.
+
+:func:`reproduce` is the one pipeline behind ``jaxhoist reproduce`` and the reproduction
+notebook: it simulates the cases, tracks the modes along the descent, finds the resonances
+and summarises; :func:`figures` draws Figures 4-8 from its output.
+"""
+
 from __future__ import annotations
 
 import functools
 import math
-import sys
-import time
 from typing import NamedTuple
 
 import jax
@@ -12,57 +16,61 @@ import jax.numpy as jnp
 import numpy as np
 
 from .deviation import DriveDeviation
-from .frequencies import modes
+from .driver import advance_impl, n_records, start_impl
+from .metrics import SETTLE
+from .modal import ModeTrack, resonances, track_modes
 from .motion import TrapezoidalProfile
 from .params import HoistParams
-from .simulate import Result, SolverConfig, _advance_impl, _check_finite, _start_impl, n_records
+from .progress import Progress
+from .result import Result, raise_if_diverged
+from .solver import SolverConfig
 
 #: Radius-error coefficients of Figures 5, 6, 7.
 PAPER_XI = (0.0005, 0.001, 0.0015)
-#: Settling time excluded from tension extrema [s].
-SETTLE = 5.0
-
 
 
 @functools.lru_cache(maxsize=None)
-def _batched(cfg: SolverConfig, n: int):
+def batched_calls(cfg: SolverConfig, n: int):
     """Compiled start and n-record advance over a leading deviation (case) axis.
 
-    The cases are mapped with ``lax.map`` inside one compiled call rather than ``vmap``:
-    under ``vmap`` the ``lax.cond`` of the restarts and the impact law becomes a select that
-    runs both branches at every step (measured about 3x slower per case).
+    The cases are mapped sequentially with ``lax.map`` inside one compiled call (one design
+    at a time, so the rare branches stay branches and the numbers equal single runs).
     """
-    start = jax.jit(lambda p, pr, d: jax.lax.map(lambda di: _start_impl(p, pr, di, cfg), d))
-    advance = jax.jit(lambda p, pr, d, s: jax.lax.map(lambda a: _advance_impl(p, pr, a[0], cfg, a[1], n), (d, s)))
+    start = jax.jit(lambda p, pr, d: jax.lax.map(lambda di: start_impl(p, pr, di, cfg), d))
+    advance = jax.jit(
+        lambda p, pr, d, s, first: jax.lax.map(lambda a: advance_impl(p, pr, a[0], cfg, a[1], n, first), (d, s))
+    )
     return start, advance
 
 
 def simulate_cases(params, profile, deviations, cfg: SolverConfig, progress: bool = True, chunks: int = 20) -> Result:
-    """Run a batch of deviations (leaves with a leading case axis) in one vmapped, jitted scan.
+    """Run a batch of deviations (leaves with a leading case axis) in one compiled scan.
 
-    Returns a ``Result`` whose fields carry a leading case axis. Chunks reuse the compiled
-    step so that a progress line can be printed between them.
+    Chunks reuse the compiled step so that a progress line can be printed between them.
+
+    Returns:
+        A :class:`jaxhoist.Result` whose fields carry a leading case axis.
+
+    Raises:
+        FloatingPointError: When a case diverges.
     """
     n_rec = n_records(profile, cfg)
     size = max(1, math.ceil(n_rec / chunks))
-    state, rec0 = _batched(cfg, size)[0](params, profile, deviations)
-    parts, done, t0 = [], 0, time.perf_counter()
-    while done < n_rec:
-        m = min(size, n_rec - done)
-        state, recs = _batched(cfg, m)[1](params, profile, deviations, state)
-        jax.block_until_ready(recs)
-        parts.append(recs)
-        done += m
-        if progress:
-            sys.stderr.write(f"\rsimulating {len(jax.tree_util.tree_leaves(deviations)[0])} cases: "
-                             f"{100 * done / n_rec:5.1f}%  elapsed {time.perf_counter() - t0:6.1f} s")
-            sys.stderr.flush()
-    if progress:
-        sys.stderr.write("\n")
+    state, rec0 = batched_calls(cfg, size)[0](params, profile, deviations)
+    n_cases = len(jax.tree_util.tree_leaves(deviations)[0])
+    parts, done = [], 0
+    with Progress(f"simulating {n_cases} cases", n_rec, enabled=progress) as bar:
+        while done < n_rec:
+            m = min(size, n_rec - done)
+            state, recs = batched_calls(cfg, m)[1](params, profile, deviations, state, done)
+            jax.block_until_ready(recs)
+            parts.append(recs)
+            done += m
+            bar.update(done)
     recs = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=1), *parts)
     res = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[:, None], b], axis=1), rec0, recs)
     for i in range(res.t.shape[0]):
-        _check_finite(jax.tree_util.tree_map(lambda x: x[i], res))
+        raise_if_diverged(jax.tree_util.tree_map(lambda x, i=i: x[i], res))
     return res
 
 
@@ -75,86 +83,59 @@ def paper_cases(xis=PAPER_XI, cfg: SolverConfig | None = None, progress: bool = 
     return params, profile, devs, cfg, simulate_cases(params, profile, devs, cfg, progress)
 
 
-class ModeTrack(NamedTuple):
-    """Frozen-system modes along the descent: ``t`` ``(m,)`` [s], ``length`` ``(m,)`` [m],
-    ``freq_hz`` ``(m, count)``, ``kind`` ``(m, count)`` in {0 longitudinal, 1 torsional,
-    2 conveyance rotation}, from the kinetic-energy split of each eigenvector."""
+class Reproduction(NamedTuple):
+    """Everything :func:`reproduce` computes: inputs, the cases' results (leading case axis),
+    the mode track, the excitation frequencies ``(m, k)`` [Hz], the resonances and the summary."""
 
-    t: np.ndarray
-    length: np.ndarray
-    freq_hz: np.ndarray
-    kind: np.ndarray
+    params: HoistParams
+    profile: TrapezoidalProfile
+    deviations: DriveDeviation
+    config: SolverConfig
+    result: Result
+    track: ModeTrack
+    excitation_hz: np.ndarray
+    resonances: list
+    summary: dict
 
 
-KINDS = ("longitudinal", "torsional", "conveyance rotation")
+def reproduce(cfg: SolverConfig | None = None, progress: bool = True, track_points: int = 225) -> Reproduction:
+    """The paper's reproduction: cases of :data:`PAPER_XI`, modes along the descent, summary.
 
-
-def mode_character(params, shapes, length, n_elements):
-    """Kinetic-energy fractions (longitudinal, torsional, conveyance rotation) of each mode.
-
-    ``shapes`` ``(D, m)``; returns ``(m, 3)``. Rope u DOFs and u_c count as longitudinal, rope
-    theta DOFs as torsional, theta_c and phi_c as conveyance rotation.
+    Args:
+        cfg: Solver configuration (default: the paper's, 1 ms, records every 10 ms).
+        progress: Print a progress line.
+        track_points: Times at which the frozen-system modes are computed.
     """
-    from .assembly import Layout, assemble
-
-    lay = Layout(params.n_ropes, n_elements)
-    M = assemble(params, length, 0.0, 0.0, n_elements).M.dense()
-    D = lay.size
-    groups = np.zeros((3, D))
-    for i in range(lay.k):
-        groups[0, lay.u(i, np.arange(lay.nodes))] = 1
-        groups[1, lay.theta(i, np.arange(lay.nodes))] = 1
-    c = lay.conveyance
-    groups[0, c] = 1
-    groups[2, c + 1:c + 3] = 1
-    g = jnp.asarray(groups)
-    # Energy of each group with the group's block of M (cross terms between groups dropped).
-    e = jnp.einsum("gd,dm,de,ge,em->mg", g, shapes, M, g, shapes)
-    return e / jnp.sum(e, axis=1, keepdims=True)
+    params, profile, devs, cfg, res = paper_cases(cfg=cfg, progress=progress)
+    track = track_modes(params, profile, np.linspace(0.0, float(profile.duration), track_points), cfg.n_elements)
+    v = np.asarray(profile.kinematics(track.t)[1])
+    exc = np.asarray(DriveDeviation.paper().excitation_frequencies(v, float(params.R)))
+    reson = resonances(track, exc)
+    summary = {
+        "cases": summarize(res, PAPER_XI, reson),
+        "resonances": reson,
+        "config": cfg.to_dict(),
+        "settling_time_s": SETTLE,
+    }
+    return Reproduction(params, profile, devs, cfg, res, track, exc, reson, summary)
 
 
-def track_modes(params, profile, times, n_elements=5, count=12) -> ModeTrack:
-    """Lowest ``count`` frozen-system frequencies and their character at each time [s]."""
-    times = np.asarray(times, dtype=float)
-    lengths = np.asarray(profile.kinematics(jnp.asarray(times))[0])
-
-    def one(l):
-        md = modes(params, l, n_elements)
-        frac = mode_character(params, md.shapes[:, :count], l, n_elements)
-        return md.freq_hz[:count], jnp.argmax(frac, axis=1)
-
-    f, kind = jax.jit(jax.vmap(one))(jnp.asarray(lengths))
-    return ModeTrack(times, lengths, np.asarray(f), np.asarray(kind))
+#: Figure files of :func:`figures`, in order (Figures 4-8).
+FIGURE_FILES = ("fig4_profile.png", "fig5_xi0.0005.png", "fig6_xi0.001.png", "fig7_xi0.0015.png",
+                "fig8_frequencies.png")
 
 
-def lowest_by_kind(track: ModeTrack, order: int = 0):
-    """``(m, 3)``: the ``order``-th lowest (0: lowest) frequency of each character at each time
-    (NaN where ``count`` tracked modes hold fewer of that character)."""
-    out = np.full((track.t.shape[0], 3), np.nan)
-    for kind in range(3):
-        masked = np.sort(np.where(track.kind == kind, track.freq_hz, np.inf), axis=1)[:, order]
-        out[:, kind] = np.where(np.isfinite(masked), masked, np.nan)
-    return out
+def figures(rep: Reproduction) -> dict:
+    """Figures 4-8 of a :func:`reproduce` output: ``{file name: matplotlib Figure}``."""
+    from . import plots
 
-
-def resonances(track: ModeTrack, excitation_hz, orders: int = 2):
-    """Times [s] where an excitation frequency crosses a tracked mode (linear interpolation).
-
-    ``excitation_hz`` ``(m, k)``; the ``orders`` lowest modes of each character are tracked.
-    Returns a list of dicts (time, excitation, mode character, order, frequency).
-    """
-    found = []
-    for order, kind in ((o, k) for o in range(orders) for k in range(3)):
-        low = lowest_by_kind(track, order)
-        for i in range(excitation_hz.shape[1]):
-            diff = low[:, kind] - excitation_hz[:, i]
-            ok = np.isfinite(diff[:-1]) & np.isfinite(diff[1:]) & (np.sign(diff[:-1]) * np.sign(diff[1:]) < 0)
-            for j in np.where(ok)[0]:
-                w = diff[j] / (diff[j] - diff[j + 1])
-                t = track.t[j] + w * (track.t[j + 1] - track.t[j])
-                found.append({"time_s": float(t), "excitation": f"f_{i + 1}", "mode": KINDS[kind], "order": order + 1,
-                              "freq_hz": float(low[j, kind] + w * (low[j + 1, kind] - low[j, kind]))})
-    return sorted(found, key=lambda r: r["time_s"])
+    t = np.asarray(rep.result.t[0])
+    figs = {FIGURE_FILES[0]: plots.profile_figure(rep.profile)}
+    for c, (xi, name) in enumerate(zip(PAPER_XI, FIGURE_FILES[1:4], strict=True)):
+        case = jax.tree_util.tree_map(lambda x, c=c: x[c], rep.result)
+        figs[name] = plots.case_figure(t, case, xi, title=f"Figure {5 + c}: xi = {xi:g}")
+    figs[FIGURE_FILES[4]] = plots.frequency_figure(rep.track, rep.excitation_hz, rep.resonances)
+    return figs
 
 
 def slack_intervals(t, slack):
@@ -165,7 +146,7 @@ def slack_intervals(t, slack):
 
 
 def claims(res: Result, summary: list) -> dict:
-    """The paper's claims on Figures 5-7 (MODEL.md section 8), each True/False, for the three
+    """The paper's claims on Figures 5-7 (docs/model.md, "The paper's claims"), each True/False, for the three
     cases of :data:`PAPER_XI` (``res`` batched ``(3, steps, ...)``, ``summary`` from :func:`summarize`)."""
     s05, s10, s15 = summary
     t = np.asarray(res.t[0])

@@ -32,8 +32,9 @@ from . import constraints as cons
 from ._pytree import pytree_dataclass, static_field
 from .assembly import Layout, assemble, integral_basis, node_sum
 from .elements import gauss_legendre, shape
-from .newmark import consistent_acceleration, newmark_coefficients
+from .newmark import Kinematics, consistent_acceleration, newmark_coefficients
 from .newmark import step as newmark_step
+from .stepping import frame, initial_state, prepare, step
 from .params import ROPE_FIELDS
 
 
@@ -199,17 +200,17 @@ def _manufactured_error_impl(params, sol, formulation, n, dt, steps, beta, gamma
     def top(t):
         return cons.rhs(jnp.full((k,), sol.u(0.0, t))).at[k:2 * k].set(sol.theta(0.0, t))
 
-    def frame(t):
+    def forced_frame(t):
         l, v, a = sol.kinematics(t)
         system = assemble(params, l, v, a, n, basis, formulation)
         F = system.F.at[: k * P].add(_manufactured_forcing(params, sol, n, t)).at[k * P:].set(0.0)
-        return system._replace(F=F), top(t)
+        return system._replace(F=F), cons.ConstraintRows(G, top(t), w, comp)
 
     exact = lambda t: _exact_state(sol, layout, t)  # noqa: E731
     ddtop = jax.jacfwd(jax.jacfwd(top))
-    sys0, b0 = frame(0.0)
+    sys0, rows0 = forced_frame(0.0)
     Q0, V0 = exact(0.0), jax.jacfwd(exact)(0.0)
-    A0, _ = consistent_acceleration(sys0, G, b0, ddtop(0.0), w, comp, Q0, V0, dt, beta)
+    A0, _ = consistent_acceleration(sys0, rows0, ddtop(0.0), Q0, V0, dt, beta)
     rope = jnp.arange(layout.size) < k * P
     is_u = rope & ((jnp.arange(layout.size) % P) < layout.nodes)
     scale_u = jnp.max(jnp.abs(jnp.where(is_u, Q0, 0.0))) + 1e-300
@@ -217,15 +218,15 @@ def _manufactured_error_impl(params, sol, formulation, n, dt, steps, beta, gamma
 
     co = newmark_coefficients(beta, gamma)
 
-    def step(carry, i):
+    def advance(carry, i):
         Q, V, A = carry
         t1 = (i + 1) * dt
-        system, b = frame(t1)
-        Q1, V1, A1, _, _ = newmark_step(system, G, b, w, comp, Q, V, A, A, dt, co)  # the simulator's step
-        err = jnp.abs(Q1 - exact(t1))
-        return (Q1, V1, A1), (jnp.max(jnp.where(is_u, err, 0.0)), jnp.max(jnp.where(rope & ~is_u, err, 0.0)))
+        system, rows = forced_frame(t1)
+        new, _ = newmark_step(system, rows, Kinematics(Q, V, A, A), dt, co)  # the simulator's step
+        err = jnp.abs(new.Q - exact(t1))
+        return (new.Q, new.V, new.A), (jnp.max(jnp.where(is_u, err, 0.0)), jnp.max(jnp.where(rope & ~is_u, err, 0.0)))
 
-    _, (eu, et) = jax.lax.scan(step, (Q0, V0, A0), jnp.arange(steps))
+    _, (eu, et) = jax.lax.scan(advance, (Q0, V0, A0), jnp.arange(steps))
     return MMSError(jnp.max(eu) / scale_u, jnp.max(et) / scale_th)
 
 
@@ -250,24 +251,22 @@ def trajectory(params, profile, deviation, config, n_steps: int):
     """Full states of ``n_steps`` simulator steps: Q, V, A each ``(n_steps + 1, D)``, and the
     system matrices at t = 0 (for a frozen profile, those of every step).
 
-    Runs the simulator's own initial state and step (``jaxhoist.simulate``), for verification.
+    Runs the simulator's own initial state and step (:mod:`jaxhoist.stepping`), for verification.
     """
     return _trajectory(params, profile, deviation, config, n_steps)
 
 
 def _trajectory_impl(params, profile, deviation, config, n_steps):
-    from .simulate import _frame, _initial_state, _prepare, _step
+    ctx, dev = prepare(params, profile, deviation, config)
+    s0 = initial_state(params, profile, dev, config, ctx)
 
-    ctx, dev = _prepare(params, deviation, config)
-    s0 = _initial_state(params, profile, dev, config, ctx)
-
-    def body(s, _):
-        s1 = _step(params, profile, dev, config, ctx, s)
+    def body(s, i):
+        s1 = step(params, profile, dev, config, ctx, s, i)
         return s1, (s1.Q, s1.V, s1.A)
 
-    _, (Q, V, A) = jax.lax.scan(body, s0, None, length=n_steps)
+    _, (Q, V, A) = jax.lax.scan(body, s0, jnp.arange(n_steps, dtype=jnp.int64))
     cat = lambda x0, xs: jnp.concatenate([x0[None], xs])  # noqa: E731
-    system = _frame(params, profile, dev, config, ctx, 0.0, +1).system
+    system = frame(params, profile, dev, config, ctx, 0.0, config.dt, +1).system
     return cat(s0.Q, Q), cat(s0.V, V), cat(s0.A, A), system
 
 

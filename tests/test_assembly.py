@@ -38,7 +38,7 @@ def test_block_structure_and_layout():
 def test_element_form_products_and_node_sums_match_dense():
     # Blocks keep the rope matrices as element matrices; the product and the load assembly use
     # static slices instead of scatter-adds: compare with the dense matrix and np.add.at.
-    from jaxhoist.assembly import _element_dofs, sum_to_nodes
+    from jaxhoist.assembly import element_dofs, sum_to_nodes
 
     p = jh.HoistParams.paper()
     for n in (1, 2, 5):
@@ -51,5 +51,5 @@ def test_element_form_products_and_node_sums_match_dense():
         el = np.random.default_rng(7).normal(size=(2, n, 6))
         ref = np.zeros((2, 2 * (2 * n + 1)))
         for i in range(2):
-            np.add.at(ref[i], _element_dofs(n), el[i])
+            np.add.at(ref[i], element_dofs(n), el[i])
         np.testing.assert_allclose(np.asarray(sum_to_nodes(el)), ref, rtol=1e-15, atol=1e-15)

@@ -57,22 +57,22 @@ def test_bad_arguments_exit_2_with_one_line(argv, word, tmp_path, monkeypatch):
 
 
 
-def test_simulate_profile_and_integrator_options(tmp_path, capsys, monkeypatch):
-    import jaxhoist.profiling as sim
+def test_simulate_timing_and_integrator_options(tmp_path, capsys, monkeypatch):
+    import jaxhoist.timing as timing
     seen = []
 
     def spy(*args, **kwargs):
-        seen.append(sim_profile(*args, **kwargs))
+        seen.append(original(*args, **kwargs))
         return seen[-1]
 
-    sim_profile = sim._profile
-    monkeypatch.setattr(sim, "_profile", spy)
+    original = timing.time_step_and_run
+    monkeypatch.setattr(timing, "time_step_and_run", spy)
     out = tmp_path / "p.npz"
     argv = ["simulate", "--t-end", "0.2", "--n-elements", "2", "--integrator", "generalized_alpha",
-            "--rho-inf", "0.7", "--record", "mean", "--record-dt", "0.02", "--profile", "--out", str(out)]
+            "--rho-inf", "0.7", "--record", "mean", "--record-dt", "0.02", "--timing", "--out", str(out)]
     assert main(argv) == 0
     text = capsys.readouterr().out
-    for word in ("assembly.assemble", "constraints.solve_kkt", "_step", "_record", "steps/s", "compile"):
+    for word in ("assembly.assemble", "kkt.solve_kkt", "stepping.step", "stepping.sample", "steps/s", "compile"):
         assert word in text, text
     prof, res = seen[0]
     us = prof["us_per_call"]

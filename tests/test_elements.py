@@ -78,7 +78,7 @@ def test_against_independent_high_order_quadrature(seed):
 def test_matrices_vmapped_over_ropes_and_elements():
     p = jaxhoist.HoistParams.paper(n_ropes=3).replace(Qa=jnp.array([1.7e8, 1.8e8, 1.9e8]))
     el = rope_element_matrices(p, 400.0, 10.0, 0.5, 6)
-    assert el.k.shape == (3, 6, 6, 6) and el.f.shape == (3, 6, 6)
+    assert el.stiffness.shape == (3, 6, 6, 6) and el.load.shape == (3, 6, 6)
     # The elastic part Qa A4 scales with the rope's Qa: at v = a = 0 with Qb = Qc = 0.
     p0 = p.replace(Qb=0.0, Qc=0.0)
     el0 = rope_element_matrices(p0, 400.0, 0.0, 0.0, 6)

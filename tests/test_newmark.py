@@ -6,6 +6,7 @@ import pytest
 
 import jaxhoist as jh
 from jaxhoist import newmark as nm
+from jaxhoist.constraints import ConstraintRows
 
 
 def _sdof_amplification(omega_dt, co):
@@ -17,9 +18,10 @@ def _sdof_amplification(omega_dt, co):
     cols = []
     for unit in np.eye(3):
         Q, V, A_alg = (jnp.array([x]) for x in unit)
-        A, _ = nm.consistent_acceleration(system, G, none, none, none, none, Q, V, dt, co.beta_eff)  # true Q''
-        Q1, V1, _, A_alg1, _ = nm.step(system, G, none, none, none, Q, V, A, A_alg, dt, co)
-        cols.append([float(Q1[0]), float(V1[0]), float(A_alg1[0])])
+        rows = ConstraintRows(G, none, none, none)
+        A, _ = nm.consistent_acceleration(system, rows, none, Q, V, dt, co.beta_eff)  # true Q''
+        new, _ = nm.step(system, rows, nm.Kinematics(Q, V, A, A_alg), dt, co)
+        cols.append([float(new.Q[0]), float(new.V[0]), float(new.A_alg[0])])
     return np.array(cols).T
 
 
@@ -94,15 +96,15 @@ def _two_mass_problem(dt, co, t_end=5.0):
     b = lambda t: B * jnp.sin(W * t)[None]
     Q = jnp.array([x0 + B * np.sin(0.0), x0])
     V = jnp.array([v0 + B * W, v0])
-    A, _ = nm.consistent_acceleration(system, G, b(0.0), -W**2 * b(0.0), one, one, Q, V, dt, co.beta_eff)
+    A, _ = nm.consistent_acceleration(system, ConstraintRows(G, b(0.0), one, one), -W**2 * b(0.0), Q, V, dt,
+                                      co.beta_eff)
     n = int(round(t_end / dt))
 
     @jax.jit
     def run(Q, V, A):
         def body(s, i):
-            Q, V, A, Aa = s
-            Q, V, A, Aa, _ = nm.step(system, G, b((i + 1) * dt), one, one, Q, V, A, Aa, dt, co)
-            return (Q, V, A, Aa), None
+            new, _ = nm.step(system, ConstraintRows(G, b((i + 1) * dt), one, one), nm.Kinematics(*s), dt, co)
+            return tuple(new), None
         return jax.lax.scan(body, (Q, V, A, A), jnp.arange(n))[0]
 
     Q, V, _, _ = run(Q, V, A)

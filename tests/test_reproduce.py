@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import jaxhoist as jh
+from jaxhoist import modal
 from jaxhoist import reproduce as rp
 
 
@@ -17,7 +18,7 @@ def cases():
 @pytest.fixture(scope="module")
 def track():
     params, profile = jh.HoistParams.paper(), jh.TrapezoidalProfile()
-    return rp.track_modes(params, profile, np.linspace(0.0, 112.0, 113))
+    return modal.track_modes(params, profile, np.linspace(0.0, 112.0, 113))
 
 
 @pytest.mark.slow
@@ -58,7 +59,7 @@ def test_top_torques_rise_with_length_even_when_slack(cases):
 
 @pytest.mark.slow
 def test_frequency_claims(track):
-    low = rp.lowest_by_kind(track)
+    low = modal.lowest_by_kind(track)
     lon, tor, rot = low[:, 0], low[:, 1], low[:, 2]
     moving = (track.t > 1) & (track.t < 111)
     assert np.all(np.diff(lon[moving]) <= 1e-9) and np.all(np.diff(tor[moving]) <= 1e-9)
@@ -69,7 +70,7 @@ def test_frequency_claims(track):
     assert np.ptp(rot[ok]) < 0.15 * rot[ok].mean()
     v = np.asarray(jh.TrapezoidalProfile().kinematics(track.t)[1])
     exc = np.asarray(jh.DriveDeviation.paper().excitation_frequencies(v, 2.5))
-    reson = rp.resonances(track, exc)
+    reson = modal.resonances(track, exc)
     in_window = [r for r in reson if 60.0 <= r["time_s"] <= 90.0]
     assert len(in_window) >= 2, reson
 
@@ -79,7 +80,7 @@ def test_mode_character_closed_form():
     # u_c, phi_c) decouple exactly: no mode has both rope stretch and rope twist energy.
     p = jh.HoistParams.paper(Qb=0.0, Qc=0.0)
     md = jh.modes(p, 700.0, 4)
-    frac = np.asarray(rp.mode_character(p, md.shapes, 700.0, 4))
+    frac = np.asarray(modal.mode_character(p, md.shapes, 700.0, 4))
     np.testing.assert_allclose(frac.sum(axis=1), 1.0, rtol=1e-12)
     assert np.all(np.minimum(frac[:, 0], frac[:, 1]) < 1e-9)
     assert (frac[:, 0] > 0.5).sum() > 5 and (frac[:, 1] > 0.5).sum() > 5

@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import jaxhoist as jh
-from jaxhoist import config as case_io
+from jaxhoist import casefile as case_io
 from jaxhoist.cli import main
 
 P = jh.HoistParams.paper()

@@ -105,10 +105,10 @@ def test_non_finite_run_raises_with_time():
     bad = P.replace(Qa=1e3, Qd=1.0, Qb=0.0, Qc=0.0)  # absurdly soft rope: huge stretch, still finite
     res = jh.simulate(bad, jh.ConstantLength(100.0, 0.1), jh.DriveDeviation(), jh.SolverConfig(dt=1e-3))
     assert np.isfinite(np.asarray(res.tension_bottom)).all()
-    from jaxhoist.simulate import _check_finite
+    from jaxhoist.result import raise_if_diverged
     broken = res._replace(tension_bottom=res.tension_bottom.at[5, 0].set(jnp.nan))
     with pytest.raises(FloatingPointError, match="t = 0.05"):
-        _check_finite(broken)
+        raise_if_diverged(broken)
 
 
 def test_smooth_contact_converges_to_rigid_when_tight():
@@ -157,12 +157,12 @@ def test_interval_mean_recording():
     res = np.asarray(point.constraint_residual)[1:].reshape(20, 10).max(axis=1)
     np.testing.assert_allclose(np.asarray(mean.constraint_residual)[1:], res, rtol=1e-9, atol=1e-18)
     # Booleans: slack if any step of the interval was slack, valid only if all steps were.
-    from jaxhoist.simulate import _accumulate, _accumulator, _reduce_interval
+    from jaxhoist.recording import accumulate, interval_start, reduce_interval
     first = jax.tree_util.tree_map(lambda x: x[:1], point)
     recs = [first._replace(slack=jnp.asarray(s), valid=jnp.asarray(v))
             for s, v in (([[False, True]], [True]), ([[False, False]], [False]))]
-    acc = _accumulator(jax.eval_shape(lambda: recs[0]))
+    acc = interval_start(jax.eval_shape(lambda: recs[0]))
     for r in recs:
-        acc = _accumulate(acc, r)
-    out = _reduce_interval(acc, 2)
+        acc = accumulate(acc, r)
+    out = reduce_interval(acc, 2)
     assert np.asarray(out.slack).tolist() == [[False, True]] and np.asarray(out.valid).tolist() == [False]

@@ -1,4 +1,4 @@
-"""Where the time of one simulation step goes (``jaxhoist simulate --profile``)."""
+"""Where the time of one simulation step goes (``jaxhoist simulate --timing``)."""
 from __future__ import annotations
 
 import time
@@ -10,43 +10,45 @@ from . import constraints as cons
 from .assembly import assemble
 from .assembly import combine as combine_blocks
 from .deviation import DriveDeviation
+from .driver import check_inputs, n_records, run, start
+from .kkt import solve_kkt
 from .newmark import alpha_predict
 from .params import HoistParams
-from .simulate import (SolverConfig, _check_inputs, _frame, _is_int, _prepare, _record, _run, _start, _step,
-                       coefficients, n_records)
+from .solver import SolverConfig, coefficients, is_int
+from .stepping import frame, prepare, sample, step
 
 
-def profile_step(params: HoistParams, profile, deviation: DriveDeviation, config: SolverConfig = SolverConfig(),
-                 *, repeats: int = 200) -> dict:
+def time_step(params: HoistParams, profile, deviation: DriveDeviation, config: SolverConfig | None = None,
+              *, repeats: int = 200) -> dict:
     """Where the time of one step goes, measured on the run's actual inputs.
 
     ``us_per_call`` (and ``fraction_of_step``, relative to one full step) of
     ``assemble`` (:func:`jaxhoist.assembly.assemble` at t = dt), ``solve_kkt`` (the structured
-    KKT solve of a step, :func:`jaxhoist.constraints.solve_kkt`), ``step`` (one full ``_step``:
-    frame, predictor, solve, mask, impact and restart checks) and ``record`` (``_record``). Each
+    KKT solve of a step, :func:`jaxhoist.kkt.solve_kkt`), ``step`` (one full grid step, :func:`jaxhoist.stepping.step`:
+    frame, predictor, solve, mask, impact and restart checks) and ``record`` (:func:`jaxhoist.stepping.sample`). Each
     is jit-compiled and called ``repeats`` times in a chain inside one ``lax.scan`` (every call
     depends on the previous one, so nothing is hoisted out of the loop and Python dispatch is
     excluded), after a warm-up call, timed with ``block_until_ready``; ``rest`` = step -
     assemble - solve_kkt. Then the whole run (``simulate`` without progress):
     ``compile_s``, ``run_s``, ``steps_per_s`` and ``run_us_per_step`` (recording included).
     """
-    return _profile(params, profile, deviation, config, repeats)[0]
+    return time_step_and_run(params, profile, deviation, config or SolverConfig(), repeats)[0]
 
 
-def _profile(params, profile, deviation, cfg, repeats):
-    """:func:`profile_step` and the run's ``Result``."""
-    _check_inputs(params, profile, deviation, cfg)
-    if not (_is_int(repeats) and repeats >= 1):
+def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: int = 200):
+    """:func:`time_step` and the run's ``Result`` (the CLI writes it)."""
+    check_inputs(params, profile, deviation, cfg)
+    if not (is_int(repeats) and repeats >= 1):
         raise ValueError(f"repeats = {repeats!r} must be an integer >= 1")
     n_rec = n_records(profile, cfg)
-    state, _ = _start(params, profile, deviation, cfg)
+    state, _ = start(params, profile, deviation, cfg)
     co = coefficients(cfg)
     eps = 1e-300  # eps * (previous output): a data dependency without numerical effect
 
     def chained(setup, body, x0):
         """jit: ``setup`` once, then ``repeats`` chained calls of ``body(setup_output, x)``."""
         def run(params, profile, dev, state, x0):
-            ctx, dev = _prepare(params, dev, cfg)
+            ctx, dev = prepare(params, profile, dev, cfg)
             fixed = setup(params, profile, dev, ctx, state)
             return jax.lax.scan(lambda x, _: (body(fixed, x), None), x0, None, length=repeats)[0]
 
@@ -63,19 +65,18 @@ def _profile(params, profile, deviation, cfg, repeats):
         return _total(assemble(params, l + eps * x, v, a, cfg.n_elements, basis, cfg.formulation))
 
     def kkt_setup(params, profile, dev, ctx, state):
-        fr = _frame(params, profile, dev, cfg, ctx, cfg.dt, -1)
+        fr = frame(params, profile, dev, cfg, ctx, cfg.dt, cfg.dt, -1)
         M, C, K, F = fr.system
         Qp, Vp = alpha_predict(state.Q, state.V, state.A, state.A_alg, cfg.dt, co)
         Keff = combine_blocks((1.0, M), (co.gamma_eff * cfg.dt, C), (co.beta_eff * cfg.dt**2, K))
         rhs_con = (fr.b - ctx.G @ Qp) / (co.beta_eff * cfg.dt**2)
-        return Keff, F - C @ Vp - K @ Qp, ctx.G, cons.row_weights(state.mask), fr.comp, rhs_con
+        return Keff, F - C @ Vp - K @ Qp, cons.ConstraintRows(ctx.G, rhs_con, cons.row_weights(state.mask), fr.comp)
 
     def kkt_body(fixed, x):
         # Matrix and load are perturbed by eps * x: no factorisation is loop-invariant.
-        Keff, rhs, G, w, comp, rhs_con = fixed
+        Keff, rhs, rows = fixed
         d = eps * x
-        sol, lam = cons.solve_kkt(Keff._replace(ropes=Keff.ropes + d, conv=Keff.conv + d), rhs + d, G, w, comp,
-                                  rhs_con)
+        sol, lam = solve_kkt(Keff._replace(ropes=Keff.ropes + d, conv=Keff.conv + d), rhs + d, rows)
         return _total((sol, lam))
 
     def step_setup(params, profile, dev, ctx, state):
@@ -85,21 +86,22 @@ def _profile(params, profile, deviation, cfg, repeats):
         return params, profile, dev, ctx, state
 
     def step_body(fixed, x):
-        return _step(*fixed[:3], cfg, fixed[3], x)
+        s, i = x
+        return step(*fixed[:3], cfg, fixed[3], s, i), i + 1
 
     def record_body(fixed, x):
         params, profile, dev, ctx, state = fixed
-        return _total(_record(params, profile, dev, cfg, ctx, state._replace(Q=state.Q + eps * x)))
+        return _total(sample(params, profile, dev, cfg, ctx, state._replace(Q=state.Q + eps * x), cfg.dt))
 
     zero = jnp.zeros(())
     us = {"assemble": chained(assemble_setup, assemble_body, zero),
           "solve_kkt": chained(kkt_setup, kkt_body, zero),
-          "step": chained(step_setup, step_body, state),
+          "step": chained(step_setup, step_body, (state, jnp.asarray(0, dtype=jnp.int64))),
           "record": chained(record_setup, record_body, zero)}
     us["rest"] = us["step"] - us["assemble"] - us["solve_kkt"]
     n_steps = n_rec * cfg.record_every
     t0 = time.perf_counter()
-    compiled = _run.lower(params, profile, deviation, cfg, n_rec).compile()
+    compiled = run.lower(params, profile, deviation, cfg, n_rec).compile()
     compile_s = time.perf_counter() - t0
     res = []
     run_s = _best_time(lambda: res.append(compiled(params, profile, deviation)) or res[-1], 3, budget=2.0)

@@ -17,7 +17,7 @@ import numpy as np
 from .deviation import DriveDeviation
 from .motion import ConstantLength, TrapezoidalProfile
 from .params import ROPE_FIELDS, SCALAR_FIELDS, HoistParams
-from .simulate import SolverConfig
+from .solver import SolverConfig
 
 _PARAM_KEYS = ("n_ropes",) + ROPE_FIELDS + SCALAR_FIELDS
 _PROFILE_KEYS = {"trapezoidal": ("l0", "l_max", "v_max", "a_max"), "constant": ("length", "duration")}

@@ -1,0 +1,259 @@
+"""The scanned driver: initial state, nested checkpointed scans over steps, :func:`simulate`."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._pytree import is_concrete
+from .deviation import DriveDeviation
+from .params import HoistParams
+from .progress import Progress
+from .recording import accumulate, interval_start, reduce_interval
+from .result import Result, guard_gradients, raise_if_diverged
+from .solver import SolverConfig
+from .stepping import initial_state, plan, prepare, sample, step
+
+#: Jumps of a(t) closer together than this [s] (but not coincident) form a phase too short
+#: to resolve: the one-sided limits of a(t) are taken 1e-9 s from each jump.
+MIN_PHASE = 1e-6
+
+
+#: Most steps whose plans (:func:`jaxhoist.stepping.plan`) are computed together: a record's
+#: ``record_every`` steps, or the largest divisor of it not above this (bounded memory).
+PLAN_GROUP_MAX = 50
+
+
+def plan_group(every: int) -> int:
+    """Steps planned together within a record of ``every`` steps (a divisor of ``every``)."""
+    return max(g for g in range(1, min(every, PLAN_GROUP_MAX) + 1) if every % g == 0)
+
+
+def segment_plan(n: int) -> tuple[int, int, int]:
+    """Checkpoint segments for ``n`` records: ``(length, full segments, remainder)``.
+
+    ``length = ceil(sqrt(n))`` records per segment, ``n // length`` full segments and the rest
+    in one shorter segment: reverse-mode memory ~ 2 sqrt(n) states for any ``n`` (O(1) plan).
+    """
+    seg = max(1, math.isqrt(n - 1) + 1) if n > 1 else 1
+    return seg, n // seg, n % seg
+
+
+def start_impl(params, profile, dev, cfg: SolverConfig):
+    """Initial state and its record (not jitted)."""
+    ctx, dev = prepare(params, profile, dev, cfg)
+    state = initial_state(params, profile, dev, cfg, ctx)
+    return state, sample(params, profile, dev, cfg, ctx, state, jnp.float64(0.0))
+
+
+start = jax.jit(start_impl, static_argnames=("cfg",))
+
+
+def advance_impl(params, profile, dev, cfg: SolverConfig, state, n_records: int, first=0, batch_axis=None):
+    """Advance ``n_records`` recording intervals from record index ``first``.
+
+    Nested, checkpointed scans: segments of ~sqrt(n_records) records (:func:`segment_plan`),
+    each record being ``record_every`` steps, whose time-dependent matrices and factorisations
+    are computed ahead, vectorised over the steps (:func:`plan_group`). Forward runs are unaffected; reverse-mode
+    differentiation stores only the states at segment and record boundaries and recomputes
+    the steps in between. The step index is scanned over (not carried), so time stays
+    unbatched under ``vmap``. ``batch_axis``: the vmap axis name when this is one design of a
+    batch (see :func:`jaxhoist.stepping.any_design`).
+
+    Returns:
+        ``(final state, records)`` with records ``(n_records, ...)``.
+    """
+    ctx, dev = prepare(params, profile, dev, cfg, batch_axis)
+    every = cfg.record_every
+    group = plan_group(every)
+
+    def planned(i0):
+        """Plans of the ``group`` steps from ``i0``: assembly and factorisation vectorised over
+        steps (a few large kernels instead of a few per step; unbatched across designs that
+        share parameters)."""
+        return jax.vmap(lambda j: plan(params, profile, dev, cfg, ctx, i0 + j))(jnp.arange(group))
+
+    def over_steps(body, carry, r):
+        """Scan ``body(carry, (i, plan_i))`` over the ``every`` steps of record ``r``."""
+        def one_group(c, g):
+            i0 = r * every + g * group
+            return jax.lax.scan(body, c, (i0 + jnp.arange(group), planned(i0)))
+
+        if group == every:
+            return one_group(carry, 0)
+        return jax.lax.scan(one_group, carry, jnp.arange(every // group))
+
+    def steps(s, r):
+        return over_steps(lambda c, x: (step(params, profile, dev, cfg, ctx, c, x[0], x[1]), None), s, r)[0]
+
+    def mean_steps(s, r):
+        def body(carry, x):
+            c, acc = carry
+            i, pl = x
+            c = step(params, profile, dev, cfg, ctx, c, i, pl)
+            return (c, accumulate(acc, sample(params, profile, dev, cfg, ctx, c, (i + 1) * cfg.dt))), None
+
+        zero = interval_start(jax.eval_shape(lambda: sample(params, profile, dev, cfg, ctx, s, 0.0)))
+        (s, acc), _ = over_steps(body, (s, zero), r)
+        return s, reduce_interval(acc, every)
+
+    @jax.checkpoint
+    def one_record(s, r):
+        if cfg.record == "mean":
+            return mean_steps(s, r)
+        s = steps(s, r)
+        return s, sample(params, profile, dev, cfg, ctx, s, ((r + 1) * every) * cfg.dt)
+
+    @jax.checkpoint
+    def segment(s, rs):
+        return jax.lax.scan(one_record, s, rs)
+
+    seg, n_full, rem = segment_plan(n_records)
+    first = jnp.asarray(first, dtype=jnp.int64)
+    index = first + jnp.arange(n_records, dtype=jnp.int64)
+    parts = []
+    if n_full:
+        state, recs = jax.lax.scan(segment, state, index[: n_full * seg].reshape(n_full, seg))
+        parts.append(jax.tree_util.tree_map(lambda x: x.reshape((n_full * seg,) + x.shape[2:]), recs))
+    if rem:
+        state, recs = segment(state, index[n_full * seg :])
+        parts.append(recs)
+    return state, jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0), *parts)
+
+
+advance = jax.jit(advance_impl, static_argnames=("cfg", "n_records"))
+
+
+def prepend(rec0, recs):
+    """Records ``(n, ...)`` with the initial record ``rec0`` in front: ``(n + 1, ...)``."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b], axis=0), rec0, recs)
+
+
+def run_impl(params, profile, dev, cfg: SolverConfig, n_records: int, batch_axis=None) -> Result:
+    """The whole run (not jitted): initial record and ``n_records`` intervals.
+
+    Derivatives of the outputs are NaN when the run is invalid (:func:`guard_gradients`).
+    """
+    state, rec0 = start_impl(params, profile, dev, cfg)
+    _, recs = advance_impl(params, profile, dev, cfg, state, n_records, 0, batch_axis)
+    return guard_gradients(prepend(rec0, recs))
+
+
+run = jax.jit(run_impl, static_argnames=("cfg", "n_records"))
+
+
+def simulated_time(profile, cfg: SolverConfig) -> float:
+    """``cfg.t_end``, or the profile's ``duration`` [s] (concrete profiles only)."""
+    if cfg.t_end is not None:
+        return cfg.t_end
+    if not is_concrete(profile):
+        raise ValueError("SolverConfig.t_end must be given when the profile is traced (under jit/vmap)")
+    with jax.ensure_compile_time_eval():  # concrete leaves: evaluate now, even inside a trace
+        return float(profile.duration)
+
+
+def n_records(profile, cfg: SolverConfig) -> int:
+    """Number of recorded intervals (samples minus one) for ``profile`` under ``cfg``."""
+    t_end = simulated_time(profile, cfg)
+    steps = t_end / cfg.dt
+    if not math.isfinite(steps):
+        raise ValueError(f"SolverConfig.t_end = {t_end:g} s over dt = {cfg.dt:g} s is not a finite number of steps")
+    n_steps = int(round(steps))
+    if abs(steps - n_steps) > 1e-6 * max(1.0, steps):
+        raise ValueError(f"SolverConfig.t_end = {t_end:g} s is not a whole number of steps of dt = {cfg.dt:g} s")
+    if n_steps % cfg.record_every:
+        raise ValueError(
+            f"the {n_steps} steps of t_end = {t_end:g} s are not a multiple of "
+            f"SolverConfig.record_every = {cfg.record_every}"
+        )
+    return n_steps // cfg.record_every
+
+
+def check_jumps(profile) -> None:
+    """Refuse jumps of a(t) too close together to resolve (a phase shorter than ``MIN_PHASE``)."""
+    if not is_concrete(profile):
+        return
+    with jax.ensure_compile_time_eval():
+        jumps = np.sort(np.asarray(profile.jump_times, dtype=float).ravel())
+    gaps = np.diff(jumps)
+    short = (gaps > 1e-12 * max(1.0, float(jumps.max(initial=1.0)))) & (gaps < MIN_PHASE)
+    if short.any():
+        j = int(np.argmax(short))
+        raise ValueError(
+            f"the motion has a phase of {gaps[j]:.3g} s (from t = {jumps[j]:.9g} s to {jumps[j + 1]:.9g} s), "
+            f"shorter than the {MIN_PHASE:g} s the time stepping resolves; lengthen it (e.g. a smaller a_max)"
+        )
+
+
+def check_inputs(params, profile, dev, cfg) -> None:
+    """Types and shapes of the inputs of :func:`simulate` (clear errors before tracing)."""
+    if not isinstance(params, HoistParams):
+        raise TypeError(f"params must be a HoistParams, got {type(params).__name__}")
+    if not isinstance(dev, DriveDeviation):
+        raise TypeError(f"deviation must be a DriveDeviation, got {type(dev).__name__}")
+    if not isinstance(cfg, SolverConfig):
+        raise TypeError(f"config must be a SolverConfig, got {type(cfg).__name__}")
+    if not (hasattr(profile, "kinematics") and hasattr(profile, "jump_times")):
+        raise TypeError(f"profile must be a motion profile (jaxhoist.motion), got {type(profile).__name__}")
+    dev.for_ropes(params.n_ropes)  # shape errors now, not inside the trace
+    check_jumps(profile)
+
+
+def simulate(
+    params: HoistParams,
+    profile,
+    deviation: DriveDeviation,
+    config: SolverConfig = SolverConfig(),  # noqa: B008  (frozen, hashable default)
+    *,
+    progress: bool = False,
+) -> Result:
+    """Simulate the hoist over ``config.t_end`` (default: the whole profile).
+
+    Pure and jit/vmap/grad friendly (``config`` is static).
+
+    Args:
+        params: Ropes, conveyance and guides.
+        profile: Motion l(t) (:mod:`jaxhoist.motion`).
+        deviation: Drive deviation at the upper rope ends.
+        config: Static solver choices.
+        progress: Concrete inputs only: run in chunks that reuse one compiled function and
+            print a progress line to stderr.
+
+    Returns:
+        The recorded :class:`jaxhoist.Result` (``(steps, ...)`` fields).
+
+    Raises:
+        FloatingPointError: When a concrete run diverges (non-finite state or tensions beyond
+            1000 x the static load), naming the first bad time. Inside ``jit`` it cannot
+            raise: check ``Result.status`` / ``first_bad_time``.
+    """
+    check_inputs(params, profile, deviation, config)
+    n_rec = n_records(profile, config)
+    concrete = is_concrete((params, profile, deviation))
+    if progress and concrete:
+        res = run_chunked(params, profile, deviation, config, n_rec)
+    else:
+        res = run(params, profile, deviation, config, n_rec)
+    if concrete:
+        raise_if_diverged(res)
+    return res
+
+
+def run_chunked(params, profile, dev, cfg: SolverConfig, n_rec: int, chunks: int = 20) -> Result:
+    """:func:`run` in about ``chunks`` compiled calls with a progress line between them."""
+    size = max(1, math.ceil(n_rec / chunks))
+    state, rec0 = start(params, profile, dev, cfg)
+    parts, done = [], 0
+    with Progress("simulating", n_rec) as bar:
+        while done < n_rec:
+            m = min(size, n_rec - done)
+            state, recs = advance(params, profile, dev, cfg, state, m, done)
+            jax.block_until_ready(recs)
+            parts.append(recs)
+            done += m
+            bar.update(done, f"t = {done * cfg.record_every * cfg.dt:8.2f} s")
+    recs = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0), *parts)
+    return prepend(rec0, recs)

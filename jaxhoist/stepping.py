@@ -1,0 +1,282 @@
+"""One time step of the constrained system: frames, restarts, impacts and sub-steps at jumps.
+
+A grid step t_n -> t_{n+1} is one Newmark (or generalized-alpha) step with the matrices at
+t_{n+1}, followed by the mask update of :mod:`jaxhoist.contact`, the plastic impact at
+re-attachment (docs/model.md, "Slack ropes") and a restart (consistent accelerations) where
+the mask changed or a(t) jumps. When a jump of a(t) falls strictly inside a grid step, the
+step is split at it: a shortened step lands on the jump, the integrator restarts there with
+the new acceleration, and a second sub-step returns to the grid, so off-grid jumps are exact.
+Time is not part of the state: it is passed in by the driver, so that under ``vmap`` all that
+depends on time alone (kinematics, matrices) stays unbatched when the designs share it.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import constraints as cons
+from .assembly import Layout, assemble, integral_basis
+from .contact import new_mask, smooth_contact_system, smooth_step
+from .kkt import KKTFactor, factor, project, solve_kkt
+from .newmark import algorithmic_acceleration, alpha_predict, compliance, consistent_acceleration, correct
+from .newmark import step_acceleration, step_matrix
+from .recording import record
+from .result import Result
+from .solver import SolverConfig, coefficients
+
+#: Jumps of a(t) closer than this to a grid time [s] count as on the grid (the one-sided
+#: limits of the profiles are taken this far from the jump).
+JUMP_TOLERANCE = 1e-9
+
+
+class State(NamedTuple):
+    """Scan carry of one design.
+
+    Attributes:
+        Q, V, A: Displacements, velocities, true accelerations ``(D,)``.
+        lam: Multipliers ``(4k,)`` [N, N m].
+        mask: Attachment mask ``(k,)``.
+        A_alg: Algorithmic acceleration of generalized-alpha ``(D,)`` (A for Newmark and
+            after restarts).
+    """
+
+    Q: jnp.ndarray
+    V: jnp.ndarray
+    A: jnp.ndarray
+    lam: jnp.ndarray
+    mask: jnp.ndarray
+    A_alg: jnp.ndarray
+
+
+class Frame(NamedTuple):
+    """Everything time-dependent at one instant: l [m], the system, the rows' b, db/dt,
+    d2b/dt2 ``(4k,)``, the upper-end deviation e ``(k,)`` [m], the row compliances, and the
+    :class:`jaxhoist.kkt.KKTFactor` of the step matrix M + gamma' dt C + beta' dt^2 K (None
+    when not asked for). The factor depends on parameters, l, v, a and dt only: under ``vmap``
+    over drive deviations it is unbatched, one factorisation for the whole batch."""
+
+    length: jnp.ndarray
+    system: tuple
+    b: jnp.ndarray
+    db: jnp.ndarray
+    ddb: jnp.ndarray
+    e: jnp.ndarray
+    comp: jnp.ndarray
+    factor: KKTFactor | None = None
+
+
+class Plan(NamedTuple):
+    """What grid step i -> i + 1 needs that depends on time (and the design) but not on the
+    state: computed ahead for several steps at once (:func:`plan`, vectorised over steps by the
+    driver), so assembly and factorisation run as a few large kernels instead of per step.
+
+    Attributes:
+        frame: :class:`Frame` at t_{i+1} (left limit of a(t)), with the step factor.
+        jump: a(t) jumps at t_{i+1} (the integrator restarts there).
+        inside: A jump of a(t) lies strictly inside (t_i, t_{i+1}) (the step is split).
+    """
+
+    frame: Frame
+    jump: jnp.ndarray
+    inside: jnp.ndarray
+
+
+class Context(NamedTuple):
+    """Per-run constants: DOF layout (static), constraint matrix G ``(4k, D)``, integral basis,
+    the sorted jump times of a(t) ``(J,)`` [s], and the name of the vmapped batch axis when
+    the run is one design of a batch (static, or None)."""
+
+    layout: Layout
+    G: jnp.ndarray
+    basis: dict
+    jumps: jnp.ndarray
+    batch_axis: str | None = None
+
+
+def prepare(params, profile, dev, cfg: SolverConfig, batch_axis: str | None = None):
+    """The run's :class:`Context` and the deviation broadcast to the ropes."""
+    layout = Layout(params.n_ropes, cfg.n_elements)
+    jumps = jnp.sort(jnp.asarray(profile.jump_times, dtype=jnp.float64).reshape(-1))
+    ctx = Context(layout, cons.matrix(params, layout), integral_basis(cfg.n_elements), jumps, batch_axis)
+    return ctx, dev.for_ropes(params.n_ropes)
+
+
+def any_design(pred, ctx: Context):
+    """Predicate for a ``lax.cond`` whose branch is rarely needed (restarts, impacts, splits).
+
+    Under ``vmap`` a batched predicate turns the cond into a select that evaluates the rare
+    branch at every step for every design. Inside a batch with a named axis
+    (``ctx.batch_axis``, as :func:`jaxhoist.sweep` runs it) the predicate becomes "any design
+    needs it" (a ``psum`` over the axis: unbatched), so the cond stays a branch; the branch
+    itself then applies per design with ``where`` on ``pred``.
+    """
+    if ctx.batch_axis is None:
+        return pred
+    return jax.lax.psum(pred.astype(jnp.int32), ctx.batch_axis) > 0
+
+
+def frame(params, profile, dev, cfg: SolverConfig, ctx: Context, t, dt, side: int, factored: bool = True) -> Frame:
+    """The :class:`Frame` at ``t`` [s] for a step of ``dt`` [s]; ``side``: limit of a(t).
+
+    ``factored``: also factor the step matrix (:func:`jaxhoist.kkt.factor`).
+    """
+    l, v, a = profile.kinematics(t, side)
+    e, de, dde = dev.displacement(l, v, a, profile.start_length, params.R)
+    stiff = cons.link_stiffness(params, l, cfg.n_elements)
+    k = params.n_ropes
+    co = coefficients(cfg)
+    comp = jnp.concatenate([jnp.ones(2 * k), compliance(stiff, dt, co.beta_eff), jnp.ones(k)])
+    system = assemble(params, l, v, a, cfg.n_elements, ctx.basis, cfg.formulation)
+    fac = factor(step_matrix(system, dt, co.beta_eff, co.gamma_eff)) if factored else None
+    return Frame(l, system, cons.rhs(e), cons.rhs(de), cons.rhs(dde), e, comp, fac)
+
+
+def jumps_at(profile, t):
+    """Whether a(t) jumps at ``t`` [s] (its one-sided limits differ)."""
+    _, _, a_left = profile.kinematics(t, -1)
+    _, _, a_right = profile.kinematics(t, +1)
+    return a_left != a_right
+
+
+def plan(params, profile, dev, cfg: SolverConfig, ctx: Context, i) -> Plan:
+    """The :class:`Plan` of grid step ``i`` -> ``i + 1`` (t = i dt); vmappable over ``i``."""
+    dt = cfg.dt
+    t0, t1 = i * dt, (i + 1) * dt
+    inside = jnp.any((ctx.jumps > t0 + JUMP_TOLERANCE) & (ctx.jumps < t1 - JUMP_TOLERANCE))
+    return Plan(frame(params, profile, dev, cfg, ctx, t1, dt, -1), jumps_at(profile, t1), inside)
+
+
+def restart_accelerations(params, cfg: SolverConfig, ctx: Context, fr: Frame, Q, V, mask, dt, mass_factor=None):
+    """Accelerations and multipliers consistent with (Q, V) at the frame's instant.
+
+    ``mass_factor``: the :class:`jaxhoist.kkt.KKTFactor` of the frame's M (None: formed here).
+    """
+    system, w = smooth_contact_system(params, cfg, ctx.G, fr.system, Q, fr.length, mask)
+    rows = cons.ConstraintRows(ctx.G, fr.b, w, fr.comp)
+    fac = factor(fr.system.M) if mass_factor is None else mass_factor
+    return consistent_acceleration(system, rows, fr.ddb, Q, V, dt, coefficients(cfg).beta_eff, fac)
+
+
+def substep(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, t1, dt,
+            fr: Frame | None = None, jump=None) -> State:
+    """One constrained step of length ``dt`` [s] ending at ``t1`` [s]: step, mask, impact, restart.
+
+    ``fr``, ``jump``: the step's :class:`Frame` (left limit at ``t1``, factored) and whether
+    a(t) jumps at ``t1``, when already computed (:class:`Plan`); None: computed here.
+    """
+    G = ctx.G
+    co = coefficients(cfg)
+    beta, gamma = co.beta_eff, co.gamma_eff
+    if fr is None:
+        fr = frame(params, profile, dev, cfg, ctx, t1, dt, -1)  # left limit: a(t) over this step
+    if jump is None:
+        jump = jumps_at(profile, t1)
+    Qp, Vp = alpha_predict(state.Q, state.V, state.A, state.A_alg, dt, co)
+    rows = cons.ConstraintRows(G, fr.b, cons.row_weights(state.mask), fr.comp)
+    if cfg.slack == "smooth":
+        A1, lam = smooth_step(params, cfg, G, fr.system, rows, fr.length, Qp, Vp, dt, fr.factor)
+    else:
+        A1, lam = step_acceleration(fr.system, rows, Qp, Vp, dt, beta, gamma, fr.factor)
+    Q1, V1 = correct(Qp, Vp, A1, dt, beta, gamma)
+    A_alg1 = algorithmic_acceleration(state.A, state.A_alg, A1, co)
+
+    mask = new_mask(params, cfg, ctx.layout, G, Q1, state.mask, fr.length)
+    if cfg.slack == "hard":
+        # Plastic impact at re-attachment: project positions and velocities onto the active
+        # constraints with the mass metric (momentum-conserving).
+        reattach = jnp.any(mask > state.mask)
+        w1 = cons.row_weights(mask)
+
+        def impact(QV):
+            # Rare (re-attachments only). The structured solve, not a dense LU: under vmap a
+            # batched LAPACK call inside the loop can deadlock XLA's CPU thread pool; the
+            # mass factor is unbatched when the designs share parameters.
+            fac = factor(fr.system.M)
+            new = [project(fac, G, w1, x, target)[0] for x, target in zip(QV, (fr.b, fr.db))]
+            return jnp.where(reattach, new[0], QV[0]), jnp.where(reattach, new[1], QV[1])
+
+        Q1, V1 = jax.lax.cond(any_design(reattach, ctx), impact, lambda QV: QV, (Q1, V1))
+        changed = jnp.any(mask != state.mask)
+    else:
+        changed = jnp.asarray(False)
+
+    restart = changed | jump
+
+    def restart_fn(_):
+        # Rare (jumps of a(t), slack changes): the right limit's frame, without the step factor.
+        fr_r = frame(params, profile, dev, cfg, ctx, t1, dt, +1, factored=False)
+        A_r, lam_r = restart_accelerations(params, cfg, ctx, fr_r, Q1, V1, mask, dt)
+        # A restart resets the algorithmic acceleration too.
+        return jnp.where(restart, A_r, A1), jnp.where(restart, A_r, A_alg1), jnp.where(restart, lam_r, lam)
+
+    A1, A_alg1, lam = jax.lax.cond(any_design(restart, ctx), restart_fn, lambda _: (A1, A_alg1, lam), None)
+    return State(Q1, V1, A1, lam, mask, A_alg1)
+
+
+def step(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, i, pl: Plan | None = None) -> State:
+    """Grid step ``i`` -> ``i + 1`` (t = i dt), split at every jump of a(t) strictly inside it.
+
+    ``pl``: the step's :class:`Plan` when computed ahead (:func:`plan`); None: computed here.
+    """
+    dt = cfg.dt
+    t0 = i * dt
+    t1 = (i + 1) * dt
+    jumps = ctx.jumps
+    if pl is None:
+        pl = plan(params, profile, dev, cfg, ctx, i)
+
+    def plain(s):
+        return substep(params, profile, dev, cfg, ctx, s, t1, dt, pl.frame, pl.jump)
+
+    def split(s):
+        def land(carry, tj):
+            s, tc = carry
+            go = (tj > tc + JUMP_TOLERANCE) & (tj < t1 - JUMP_TOLERANCE)
+            # A harmless length where the sub-step is discarded (no inf / NaN in gradients).
+            h = jnp.where(go, tj - tc, dt)
+            landed = substep(params, profile, dev, cfg, ctx, s, jnp.where(go, tj, t1), h)
+            s = jax.tree_util.tree_map(lambda new, old: jnp.where(go, new, old), landed, s)
+            return (s, jnp.where(go, tj, tc)), None
+
+        (s, tc), _ = jax.lax.scan(land, (s, t0), jumps)
+        return substep(params, profile, dev, cfg, ctx, s, t1, t1 - tc)
+
+    if jumps.shape[0] == 0:
+        return plain(state)
+    return jax.lax.cond(any_design(pl.inside, ctx), split, plain, state)
+
+
+def sample(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, t) -> Result:
+    """The recorded outputs of ``state`` at time ``t`` [s]."""
+    l, v, a = profile.kinematics(t)
+    e, _, _ = dev.displacement(l, v, a, profile.start_length, params.R)
+    return record(params, cfg, ctx.layout, ctx.G, state, t, l, e)
+
+
+def initial_state(params, profile, dev, cfg: SolverConfig, ctx: Context) -> State:
+    """Static equilibrium (or Q = 0) at t = 0, then consistent accelerations at t = 0+.
+
+    All solves are structured (:mod:`jaxhoist.kkt`, no LAPACK): K alone, at the static start,
+    is less well conditioned than the step matrix but still solved to ~1e-11 relative of the
+    dense pivoted LU (tests/test_kkt.py).
+    """
+    G = ctx.G
+    k = params.n_ropes
+    mask = jnp.ones((k,))
+    w = cons.row_weights(mask)
+    fr = frame(params, profile, dev, cfg, ctx, 0.0, cfg.dt, +1, factored=False)
+    D = ctx.layout.size
+    M = factor(fr.system.M)
+    if cfg.initial == "static":
+        # K(l0, v = 0, a = 0) Q = F(...) + G^T lambda with all constraints exact.
+        l_start, _, _ = profile.kinematics(0.0)
+        st = assemble(params, l_start, 0.0, 0.0, cfg.n_elements, ctx.basis, cfg.formulation)
+        Q, _ = solve_kkt(st.K, st.F, cons.ConstraintRows(G, fr.b, w, jnp.ones(4 * k)))
+    else:
+        Q, _ = project(M, G, w, jnp.zeros(D), fr.b)
+    V, _ = project(M, G, w, jnp.zeros(D), fr.db)
+    A, lam = restart_accelerations(params, cfg, ctx, fr, Q, V, mask, cfg.dt, M)
+    return State(Q, V, A, lam, mask, A)
