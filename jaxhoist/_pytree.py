@@ -3,11 +3,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, dataclass_transform
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+
+#: The annotation of a numeric pytree field: a number or array on input, a float64 JAX array
+#: after validation, a tracer inside transformations (so no narrower static type fits).
+Leaf = Any
 
 
 def static_field(**kwargs):
@@ -15,6 +20,7 @@ def static_field(**kwargs):
     return dataclasses.field(metadata={"static": True}, **kwargs)
 
 
+@dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field, static_field))
 def pytree_dataclass(cls):
     """Make ``cls`` a frozen dataclass registered as a JAX pytree.
 

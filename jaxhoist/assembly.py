@@ -86,6 +86,13 @@ class Blocks(NamedTuple):
         return jnp.concatenate([sum_to_nodes(y).reshape(-1), self.conv @ x[k * s:]])
 
 
+def load_matrix(C: Blocks, K: Blocks) -> jnp.ndarray:
+    """The dense rope blocks of [C | K] side by side, ``(k, 2N, 4N)``: the load F - C V - K Q
+    of all ropes is then one small matrix product (one GEMM across designs under ``vmap``
+    when the designs share C and K) instead of element gathers, products and scatters."""
+    return jnp.concatenate([C.rope_dense(), K.rope_dense()], axis=-1)
+
+
 def sum_to_nodes(el):
     """Assemble element vectors ``(..., n, 6)`` into rope vectors ``(..., 2N)`` (u then theta)."""
     return jnp.concatenate([node_sum(el[..., :3]), node_sum(el[..., 3:])], -1)

@@ -85,9 +85,11 @@ def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices):
     across chunks and across calls (no re-tracing)."""
     p_axes = jax.tree_util.tree_unflatten(p_tree, p_leaves)
     d_axes = jax.tree_util.tree_unflatten(d_tree, d_leaves)
-    # A named axis lets the rare branches (restarts, impacts) stay branches under vmap.
+    # A named axis lets the rare branches (restarts, impacts) stay branches under vmap. With
+    # unbatched parameters every design has the same matrices: factor them once, for all.
+    shared = all(a is None for a in p_leaves)
     fn = jax.vmap(
-        lambda p, prof, d: run_impl(p, prof, d, config, n_rec, batch_axis=AXIS),
+        lambda p, prof, d: run_impl(p, prof, d, config, n_rec, batch_axis=AXIS, shared=shared),
         in_axes=(p_axes, None, d_axes),
         axis_name=AXIS,
     )

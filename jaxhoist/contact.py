@@ -14,7 +14,7 @@ import jax.numpy as jnp
 
 from .constraints import ConstraintRows, row_weights
 from .kkt import factor as kkt_factor
-from .newmark import step_acceleration, step_matrix
+from .newmark import dynamic_load, step_acceleration, step_matrix
 from .recording import bottom_loads
 from .solver import SolverConfig, coefficients
 
@@ -57,7 +57,8 @@ def new_mask(params, cfg: SolverConfig, layout, G, Q, mask, length):
     return force / (force + SMOOTH_MASK_FORCE * params.static_tension)
 
 
-def smooth_step(params, cfg: SolverConfig, G, system, rows: ConstraintRows, length, Qp, Vp, dt, factor=None):
+def smooth_step(params, cfg: SolverConfig, G, system, rows: ConstraintRows, length, Qp, Vp, dt, factor=None,
+                load=None):
     """Step accelerations with the smooth contact law, by Newton iterations on the rope-end gaps.
 
     Each iteration linearises lambda(g) about the current gaps g_j: the attachment row reads
@@ -65,15 +66,18 @@ def smooth_step(params, cfg: SolverConfig, G, system, rows: ConstraintRows, leng
     written as a blended row with weight kappa / (1 + kappa) (0 when the rope is slack).
 
     Args:
-        params: Hoist parameters. cfg: Solver configuration.
+        params: Hoist parameters.
+        cfg: Solver configuration.
         G: Constraint matrix ``(4k, D)``.
         system: ``(M, C, K, F)`` at t_{n+1}.
         rows: Constraint rows at t_{n+1} (b, compliance; the weights are replaced here).
         length: l(t_{n+1}) [m].
-        Qp, Vp: Predictors of :func:`jaxhoist.newmark.alpha_predict` ``(D,)``.
+        Qp: Displacement predictor of :func:`jaxhoist.newmark.alpha_predict` ``(D,)``.
+        Vp: Velocity predictor ``(D,)``.
         dt: Step [s].
         factor: Optional :class:`jaxhoist.kkt.KKTFactor` of the step matrix: the iterations
             change only the row weights and targets, so one factorisation serves them all.
+        load: Optional F - C Vp - K Qp (:func:`jaxhoist.newmark.dynamic_load`), likewise shared.
 
     Returns:
         ``(A, lam)`` of the last iteration.
@@ -86,12 +90,13 @@ def smooth_step(params, cfg: SolverConfig, G, system, rows: ConstraintRows, leng
     g_p = (G @ Qp)[att]
     one = jnp.ones(k)
     fac = factor if factor is not None else kkt_factor(step_matrix(system, dt, beta, gamma))
+    load = dynamic_load(system, Vp, Qp) if load is None else load
 
     def newton(g_j, _):
         kappa = contact_force(params, cfg, length, g_j) * beta * dt**2 / delta
         w = jnp.concatenate([one, one, kappa / (1 + kappa), one])
         blended = rows._replace(b=rows.b.at[att].set(g_j + delta), weights=w, compliance=jnp.ones(4 * k))
-        A, lam = step_acceleration(system, blended, Qp, Vp, dt, beta, gamma, fac)
+        A, lam = step_acceleration(system, blended, Qp, Vp, dt, beta, gamma, fac, load)
         return g_p + beta * dt**2 * (G @ A)[att], (A, lam)
 
     _, (A, lam) = jax.lax.scan(newton, g_p, None, length=cfg.contact_iterations)

@@ -46,7 +46,9 @@ class XiTolerance(NamedTuple):
     message: str
 
 
-def _deviation(xi, kappa_s, k):
+def radius_error_deviation(xi, kappa_s, k: int) -> DriveDeviation:
+    """The paper's drum deviation with radius error ``xi`` on the radius-error rope, round drums
+    of out-of-roundness ``kappa_s`` with lobes n_i = i and alpha = 0."""
     return DriveDeviation(kappa_s=kappa_s, lobes=jnp.arange(1, k + 1, dtype=jnp.float64), alpha=0.0,
                           xi=radius_error_vector(xi, k))
 
@@ -68,7 +70,7 @@ def max_tolerable_xi(limit: float = 0.10, kappa_s: float = 0.0, params: HoistPar
     k = params.n_ropes
 
     def f(xi):
-        res = simulate(params, profile, _deviation(xi, kappa_s, k), config)
+        res = simulate(params, profile, radius_error_deviation(xi, kappa_s, k), config)
         return metrics.tension_imbalance(res, smooth=True, settle=settle) - limit
 
     def value_and_slope(xi):
@@ -113,12 +115,22 @@ def max_tolerable_xi(limit: float = 0.10, kappa_s: float = 0.0, params: HoistPar
 class ToleranceAllocation(NamedTuple):
     """Result of :func:`allocate_tolerances`.
 
-    t_xi [-], t_kappa [-]: tolerances (xi_i ~ U(-t_xi, t_xi), kappa_i ~ U(0, t_kappa));
-    cost: c_xi / t_xi + c_kappa / t_kappa; p95: 95th percentile of the imbalance over the
-    design sample at the optimum [-]; fresh_p95: the same over a fresh sample 16x larger
-    (superposed); verify_p95: over ``verify`` fresh drums re-simulated with the full model
-    (hard slack; None if not verified); verify_max_abs_error: largest difference between the
-    superposed and the re-simulated imbalance of those drums; history: (step, cost, p95).
+    Attributes:
+        t_xi, t_kappa: Tolerances [-] (xi_i ~ U(-t_xi, t_xi), kappa_i ~ U(0, t_kappa)); in a drum
+            maker's units see :func:`jaxhoist.metrics.tolerance_units`.
+        cost: c_xi / t_xi + c_kappa / t_kappa.
+        p95: 95th percentile of the imbalance over the design sample at the optimum [-].
+        limit: The imbalance limit [-].
+        fresh_p95: The same over a fresh sample 16x larger (superposed) [-].
+        verify_p95: Over ``verify`` fresh drums re-simulated with the full model (hard slack;
+            None if not verified) [-].
+        verify_max_abs_error: Largest difference between the superposed and the re-simulated
+            imbalance of those drums [-].
+        history: ``(step, cost, constrained value)`` during the optimisation.
+        p95_bound: The constrained value at the optimum: the order-statistics upper
+            ``confidence`` bound on the P95 (None when allocating on the sample P95 itself).
+        confidence: Confidence level of ``p95_bound`` (None: the sample P95 was constrained).
+        bound_rank: Which order statistic (1-based, of ``samples``) is the bound.
     """
 
     t_xi: float
@@ -130,6 +142,9 @@ class ToleranceAllocation(NamedTuple):
     verify_p95: Optional[float]
     verify_max_abs_error: Optional[float]
     history: list
+    p95_bound: Optional[float] = None
+    confidence: Optional[float] = None
+    bound_rank: Optional[int] = None
 
 
 def _basis_deviations(k: int):
@@ -171,27 +186,70 @@ class _Tension(NamedTuple):
     tension_bottom: jnp.ndarray
 
 
-def _draws(key, samples, k):
+def uniform_draws(key, samples: int, k: int):
+    """Reparameterised drum draws ``(u, v, alpha)``, each ``(samples, k)``: u ~ U(-1, 1) scales the
+    radius tolerance, v ~ U(0, 1) the roundness tolerance, alpha ~ U(0, 2 pi) the phase."""
     ku, kv, ka = jax.random.split(key, 3)
     return (jax.random.uniform(ku, (samples, k), minval=-1.0, maxval=1.0),
             jax.random.uniform(kv, (samples, k)), jax.random.uniform(ka, (samples, k), maxval=2 * jnp.pi))
 
 
-def sample_p95(basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, q=0.95):
-    """95th percentile of the imbalance over reparameterised drum draws (differentiable)."""
+def sample_p95(basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, q=0.95, rank=None):
+    """95th percentile of the imbalance over reparameterised drum draws (differentiable).
+
+    Args:
+        basis: :func:`basis_responses`. t_xi, t_kappa: Tolerances [-]. draws: :func:`uniform_draws`.
+        settle: Settling time [s]. smooth: Smooth maximum over time (differentiable).
+        q: The quantile.
+        rank: When given, return the ``rank``-th smallest imbalance instead of the sample
+            quantile (an order-statistics bound, :func:`bound_rank`).
+
+    Returns:
+        ``(quantile or bound, imbalances (S,))``.
+    """
     u, v, alpha = draws
     T = superpose(basis, t_xi * u, t_kappa * v, alpha)
     t = jnp.broadcast_to(basis.t[0], T.shape[:2])
     imb = metrics.tension_imbalance(_Tension(t, T), smooth=smooth, settle=settle)
+    if rank is not None:
+        return jnp.sort(imb)[rank - 1], imb
     return jnp.quantile(imb, q), imb
+
+
+def bound_rank(n: int, q: float = 0.95, confidence: float = 0.95) -> int:
+    """The order statistic that bounds a quantile from above with a given confidence.
+
+    The r-th smallest of n independent draws exceeds the q-quantile with probability
+    P(Binomial(n, q) <= r - 1); the smallest r for which that reaches ``confidence`` is
+    returned (distribution-free). For q = confidence = 0.95 it needs n >= 59; at n = 64 it is
+    the sample maximum (r = 64).
+
+    Raises:
+        ValueError: When n draws cannot give that confidence.
+    """
+    cdf = 0.0
+    for j in range(n):
+        cdf += math.comb(n, j) * q**j * (1.0 - q) ** (n - j)
+        if cdf >= confidence:
+            return j + 1
+    need = math.ceil(math.log(1.0 - confidence) / math.log(q))
+    raise ValueError(f"samples = {n} cannot bound the {100 * q:g} % quantile with {100 * confidence:g} % confidence; "
+                     f"use samples >= {need} (or confidence=None to constrain the sample quantile itself)")
 
 
 def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float = 1.0, samples: int = 64,
                         params: HoistParams | None = None, profile=None, config: SolverConfig = DESIGN_CONFIG,
                         seed: int = 0, steps: int = 300, learning_rate: float = 0.05, verify: int = 16,
-                        settle: float = metrics.SETTLE, progress: bool = False) -> ToleranceAllocation:
-    """Tolerances (t_xi, t_kappa) minimising c_xi / t_xi + c_kappa / t_kappa subject to
-    P95(imbalance) <= ``limit`` over ``samples`` fixed reparameterised drums.
+                        settle: float = metrics.SETTLE, progress: bool = False,
+                        confidence: float | None = 0.95) -> ToleranceAllocation:
+    """Tolerances (t_xi, t_kappa) minimising c_xi / t_xi + c_kappa / t_kappa subject to a
+    bound on the P95 of the imbalance over ``samples`` fixed reparameterised drums.
+
+    With ``confidence`` (default 0.95) the constrained value is a distribution-free upper
+    confidence bound on the P95 (an order statistic, :func:`bound_rank`): the P95 of the
+    drums a manufacturer makes stays within ``limit`` with that confidence, which the sample
+    P95 alone does not promise (a design driven to P95 = limit on 64 drums gives about 10.5 %
+    on a fresh sample 16x larger). ``confidence=None`` constrains the sample P95 itself.
 
     Adam (optax) on log-tolerances with a quadratic penalty whose weight doubles every 50
     steps, then an exact feasibility scaling (bisection on a common factor) so the constraint
@@ -207,18 +265,21 @@ def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float =
             raise ValueError(f"{name} = {val!r} must be > 0 (relative cost weight)")
     if not (isinstance(samples, int) and samples >= 20):
         raise ValueError(f"samples = {samples!r} must be an integer >= 20 (a 95th percentile needs them)")
+    if confidence is not None and not (isinstance(confidence, float) and 0.5 <= confidence < 1):
+        raise ValueError(f"confidence = {confidence!r} must be None or a fraction in [0.5, 1)")
+    rank = None if confidence is None else bound_rank(samples, 0.95, confidence)
     params = HoistParams.paper() if params is None else params
     profile = TrapezoidalProfile() if profile is None else profile
     k = params.n_ropes
     basis = basis_responses(params, profile, config, progress=progress)
-    draws = _draws(jax.random.PRNGKey(seed), samples, k)
+    draws = uniform_draws(jax.random.PRNGKey(seed), samples, k)
 
-    def p95(log_t):
-        return sample_p95(basis, jnp.exp(log_t[0]), jnp.exp(log_t[1]), draws, settle)[0]
+    def p95(log_t):  # the constrained value: the sample P95 or its upper confidence bound
+        return sample_p95(basis, jnp.exp(log_t[0]), jnp.exp(log_t[1]), draws, settle, rank=rank)[0]
 
     # Start from tolerances that put each alone at half the limit (linear scaling).
-    g_xi = float(sample_p95(basis, 1e-4, 1e-12, draws, settle)[0]) / 1e-4
-    g_ka = float(sample_p95(basis, 1e-12, 1e-4, draws, settle)[0]) / 1e-4
+    g_xi = float(sample_p95(basis, 1e-4, 1e-12, draws, settle, rank=rank)[0]) / 1e-4
+    g_ka = float(sample_p95(basis, 1e-12, 1e-4, draws, settle, rank=rank)[0]) / 1e-4
     log_t = jnp.log(jnp.array([0.5 * limit / g_xi, 0.5 * limit / g_ka]))
     cost = lambda lt: c_xi / jnp.exp(lt[0]) + c_kappa / jnp.exp(lt[1])  # noqa: E731
     cost0 = float(cost(log_t))
@@ -253,12 +314,13 @@ def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float =
             hi = mid
     log_t = log_t + lo
     t_xi, t_kappa = (float(x) for x in jnp.exp(log_t))
-    p = float(p95(log_t))
-    fresh = _draws(jax.random.PRNGKey(seed + 2), 16 * samples, k)
+    bound = float(p95(log_t))
+    p = float(sample_p95(basis, t_xi, t_kappa, draws, settle)[0])
+    fresh = uniform_draws(jax.random.PRNGKey(seed + 2), 16 * samples, k)
     fresh_p95 = float(sample_p95(basis, t_xi, t_kappa, fresh, settle, smooth=False)[0])
     v_p95 = v_err = None
     if verify:
-        vd = _draws(jax.random.PRNGKey(seed + 1), verify, k)
+        vd = uniform_draws(jax.random.PRNGKey(seed + 1), verify, k)
         u, v, a = vd
         devs = DriveDeviation(kappa_s=t_kappa * v, lobes=jnp.broadcast_to(jnp.arange(1, k + 1, dtype=jnp.float64), v.shape),
                               alpha=a, xi=t_xi * u)
@@ -267,4 +329,5 @@ def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float =
         imb_sup = np.asarray(sample_p95(basis, t_xi, t_kappa, vd, settle, smooth=False)[1])
         v_p95 = float(np.quantile(imb_sim, 0.95))
         v_err = float(np.abs(imb_sim - imb_sup).max())
-    return ToleranceAllocation(t_xi, t_kappa, float(cost(log_t)), p, limit, fresh_p95, v_p95, v_err, history)
+    return ToleranceAllocation(t_xi, t_kappa, float(cost(log_t)), p, limit, fresh_p95, v_p95, v_err, history,
+                               None if rank is None else bound, confidence, rank)

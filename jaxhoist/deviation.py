@@ -4,7 +4,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import as_float, check, pytree_dataclass, set_field
+from ._pytree import Leaf, as_float, check, pytree_dataclass, set_field
 
 #: The fields of :class:`DriveDeviation`, in pytree order.
 FIELDS = ("kappa_s", "lobes", "alpha", "xi")
@@ -23,10 +23,10 @@ class DriveDeviation:
     (a 1-d field is always per rope, never a batch).
     """
 
-    kappa_s: jnp.ndarray = 0.0
-    lobes: jnp.ndarray = 1.0
-    alpha: jnp.ndarray = 0.0
-    xi: jnp.ndarray = 0.0
+    kappa_s: Leaf = 0.0
+    lobes: Leaf = 1.0
+    alpha: Leaf = 0.0
+    xi: Leaf = 0.0
 
     def __post_init__(self):
         for name in FIELDS:

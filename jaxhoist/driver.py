@@ -15,7 +15,7 @@ from .progress import Progress
 from .recording import accumulate, interval_start, reduce_interval
 from .result import Result, guard_gradients, raise_if_diverged
 from .solver import SolverConfig
-from .stepping import initial_state, plan, prepare, sample, step
+from .stepping import initial_state, plans, prepare, sample, step
 
 #: Jumps of a(t) closer together than this [s] (but not coincident) form a phase too short
 #: to resolve: the one-sided limits of a(t) are taken 1e-9 s from each jump.
@@ -24,7 +24,8 @@ MIN_PHASE = 1e-6
 
 #: Most steps whose plans (:func:`jaxhoist.stepping.plan`) are computed together: a record's
 #: ``record_every`` steps, or the largest divisor of it not above this (bounded memory).
-PLAN_GROUP_MAX = 50
+import os as _os
+PLAN_GROUP_MAX = int(_os.environ.get("JH_GROUP", "50"))
 
 
 def plan_group(every: int) -> int:
@@ -52,7 +53,8 @@ def start_impl(params, profile, dev, cfg: SolverConfig):
 start = jax.jit(start_impl, static_argnames=("cfg",))
 
 
-def advance_impl(params, profile, dev, cfg: SolverConfig, state, n_records: int, first=0, batch_axis=None):
+def advance_impl(params, profile, dev, cfg: SolverConfig, state, n_records: int, first=0, batch_axis=None,
+                 shared: bool = False):
     """Advance ``n_records`` recording intervals from record index ``first``.
 
     Nested, checkpointed scans: segments of ~sqrt(n_records) records (:func:`segment_plan`),
@@ -61,20 +63,20 @@ def advance_impl(params, profile, dev, cfg: SolverConfig, state, n_records: int,
     differentiation stores only the states at segment and record boundaries and recomputes
     the steps in between. The step index is scanned over (not carried), so time stays
     unbatched under ``vmap``. ``batch_axis``: the vmap axis name when this is one design of a
-    batch (see :func:`jaxhoist.stepping.any_design`).
+    batch (see :func:`jaxhoist.stepping.any_design`); ``shared``: the designs of that batch
+    share the parameters (see :class:`jaxhoist.stepping.Context`).
 
     Returns:
         ``(final state, records)`` with records ``(n_records, ...)``.
     """
-    ctx, dev = prepare(params, profile, dev, cfg, batch_axis)
+    ctx, dev = prepare(params, profile, dev, cfg, batch_axis, shared)
     every = cfg.record_every
     group = plan_group(every)
 
     def planned(i0):
-        """Plans of the ``group`` steps from ``i0``: assembly and factorisation vectorised over
-        steps (a few large kernels instead of a few per step; unbatched across designs that
-        share parameters)."""
-        return jax.vmap(lambda j: plan(params, profile, dev, cfg, ctx, i0 + j))(jnp.arange(group))
+        # Assembly and factorisation of ``group`` steps at once: a few large kernels instead of
+        # a few per step (and unbatched across designs that share parameters).
+        return plans(params, profile, dev, cfg, ctx, i0, group)
 
     def over_steps(body, carry, r):
         """Scan ``body(carry, (i, plan_i))`` over the ``every`` steps of record ``r``."""
@@ -132,13 +134,14 @@ def prepend(rec0, recs):
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b], axis=0), rec0, recs)
 
 
-def run_impl(params, profile, dev, cfg: SolverConfig, n_records: int, batch_axis=None) -> Result:
+def run_impl(params, profile, dev, cfg: SolverConfig, n_records: int, batch_axis=None, shared: bool = False) -> Result:
     """The whole run (not jitted): initial record and ``n_records`` intervals.
 
-    Derivatives of the outputs are NaN when the run is invalid (:func:`guard_gradients`).
+    ``batch_axis``, ``shared``: see :func:`advance_impl`. Derivatives of the outputs are NaN
+    when the run is invalid (:func:`guard_gradients`).
     """
     state, rec0 = start_impl(params, profile, dev, cfg)
-    _, recs = advance_impl(params, profile, dev, cfg, state, n_records, 0, batch_axis)
+    _, recs = advance_impl(params, profile, dev, cfg, state, n_records, 0, batch_axis, shared)
     return guard_gradients(prepend(rec0, recs))
 
 

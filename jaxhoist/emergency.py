@@ -6,7 +6,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from ._pytree import is_concrete, pytree_dataclass
+from ._pytree import Leaf, is_concrete, pytree_dataclass
 from .motion import SIDE_EPS, is_profile, scalar_field
 
 
@@ -21,7 +21,7 @@ class EmergencyStop:
     t_s = t_b + |v(t_b)| / deceleration, then the length is held. If v(t_b) = 0 nothing
     happens (t_s = t_b). a(t) jumps at t_b and t_s.
 
-    Args:
+    Attributes:
         base: the planned motion (any profile).
         t_trip: trip time [s], >= 0; t_trip + delay must lie before ``base.duration``.
         deceleration: braking deceleration [m/s^2], > 0.
@@ -29,9 +29,9 @@ class EmergencyStop:
     """
 
     base: Any
-    t_trip: jnp.ndarray
-    deceleration: jnp.ndarray
-    delay: jnp.ndarray = 0.0
+    t_trip: Leaf
+    deceleration: Leaf
+    delay: Leaf = 0.0
 
     def __post_init__(self):
         if not is_profile(self.base):

@@ -1,9 +1,10 @@
-"""Safe output: validate every output before any work (:func:`check_outputs`, :func:`prepare_output_dir`), then
-write each through one atomic writer (:func:`write_atomic`): an exclusively created temporary file (random name,
-``O_EXCL``, never through a symbolic link) in the destination directory, placed by ``os.link`` (fails if the name
-exists: racing writers never replace each other) or, with ``overwrite``, ``os.replace`` (a symbolic link at the
-destination is replaced, not followed). Modes follow the umask; errors, SIGTERM and SIGINT leave no temporary
-file. Every error is one line naming the path (and the option) and a ``ValueError`` or ``OSError`` subclass.
+"""Safe output: validate every output before any work (:func:`check_outputs`, :func:`prepare_output_dir`, from
+:mod:`jaxhoist.outputs`, re-exported here), then write each through one atomic writer (:func:`write_atomic`): an
+exclusively created temporary file (random name, ``O_EXCL``, never through a symbolic link) in the destination
+directory, placed by ``os.link`` (fails if the name exists: racing writers never replace each other) or, with
+``overwrite``, ``os.replace`` (a symbolic link at the destination is replaced, not followed). Modes follow the
+umask; errors, SIGTERM and SIGINT leave no temporary file. Every error is one line naming the path (and the
+option) and a ``ValueError`` or ``OSError`` subclass.
 """
 from __future__ import annotations
 
@@ -15,171 +16,39 @@ import json
 import math
 import os
 import signal
-import stat
 import tempfile
 import threading
 import zipfile
 import zlib
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
 
-PathLike = str | os.PathLike
+from .outputs import (
+    OutputError,
+    OutputExistsError,
+    PathLike,
+    check_outputs,
+    check_writable,
+    exists_error,
+    make_output_dir,
+    prepare_output_dir,
+    stat_or_none,
+    validate_output,
+)
+
+__all__ = ["CorruptOutputError", "OutputError", "OutputExistsError", "check_outputs", "check_writable",
+           "figure_format", "load_npz_meta", "make_output_dir", "prepare_output_dir", "save_csv", "save_figure",
+           "save_json", "save_npz", "save_text", "write_atomic"]
 _NO_HARDLINKS = {errno.EPERM, errno.EXDEV, errno.ENOTSUP, errno.EOPNOTSUPP, errno.ENOSYS}
 _SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGINT", "SIGHUP") if hasattr(signal, n))
 _UMASK_LOCK = threading.Lock()
 
 
-class OutputExistsError(FileExistsError):
-    """An output file exists and overwriting was not requested (or another writer placed it first)."""
-
-
-class OutputError(OSError):
-    """Writing an output failed (full disk, I/O error, ...); the temporary file has been removed."""
-
-
 class CorruptOutputError(ValueError):
     """A file is not a readable jaxhoist output (not an ``.npz``, truncated, no or bad ``meta``)."""
-
-
-def _stat(path: PathLike, follow: bool = True) -> os.stat_result | None:
-    try:
-        return os.stat(path, follow_symlinks=follow)
-    except (OSError, ValueError):
-        return None
-
-
-def _exists(pre: str, text: str) -> OutputExistsError:
-    return OutputExistsError(f"{pre}output file {text!r} exists; pass --overwrite (overwrite=True) to replace it")
-
-
-def _check_dir(pre: str, directory: Path, text: str, probe: bool = True) -> None:
-    """Raise unless ``directory`` is an existing directory in which files can be created."""
-    st = _stat(directory)
-    if st is None:
-        raise FileNotFoundError(f"{pre}directory {str(directory)!r} does not exist (for {text!r})")
-    if not stat.S_ISDIR(st.st_mode):
-        raise NotADirectoryError(f"{pre}{str(directory)!r} is not a directory (for {text!r})")
-    why = None if os.access(directory, os.W_OK | os.X_OK) else "permission denied"
-    if why is None and probe:  # os.access misses e.g. root on a read-only file system: really create a file
-        try:
-            fd, name = tempfile.mkstemp(prefix=".jaxhoist-probe.", suffix=".tmp", dir=directory)
-            os.close(fd)
-            os.unlink(name)
-        except OSError as e:
-            why = (e.strerror or str(e)).lower()
-    if why is not None:
-        raise PermissionError(f"{pre}cannot create files in {str(directory)!r} ({why}) for {text!r}")
-
-
-def _validate(option: str | None, path: PathLike | None, overwrite: bool, probe: bool = True) -> Path:
-    """Checks for one output file; see :func:`check_outputs`."""
-    pre, text = f"{option}: " if option else "", os.fsdecode(os.fspath(path)) if path is not None else ""
-    if not text:
-        raise ValueError(f"{pre}the output path is empty")
-    target, link = _stat(text), _stat(text, follow=False)
-    if target is not None and stat.S_ISDIR(target.st_mode):
-        raise IsADirectoryError(f"{pre}{text!r} is a directory; name an output file")
-    if text.endswith(("/", os.sep)):
-        raise ValueError(f"{pre}{text!r} ends with '/', which names a directory; name an output file")
-    if link is not None and not overwrite:
-        raise _exists(pre, text)
-    if link is not None and not (stat.S_ISREG(link.st_mode) or stat.S_ISLNK(link.st_mode)):
-        raise ValueError(f"{pre}{text!r} is not a regular file (device, FIFO, socket); not replacing it")
-    _check_dir(pre, Path(text).parent, text, probe=probe)
-    return Path(text)
-
-
-def check_outputs(paths: Mapping[str, PathLike | None], overwrite: bool = False) -> dict[str, Path]:
-    """Validate all output files of a command before any work is done.
-
-    Args:
-        paths: option name (e.g. ``"--out"``) -> output path; ``None`` entries (option not given) are skipped.
-        overwrite: whether existing files may be replaced.
-
-    Returns:
-        option -> output path, for the options that were given.
-
-    Raises:
-        ValueError: two options name the same file (also through other spellings, hard or symbolic links), a
-            path is empty, ends with '/' or (with overwrite) names something other than a regular file.
-        IsADirectoryError: a path is a directory. FileNotFoundError: a parent directory does not exist
-            (NotADirectoryError: it is not a directory). PermissionError: files cannot be created in it.
-        OutputExistsError: a file exists and ``overwrite`` is false.
-    """
-    given = {option: p for option, p in paths.items() if p is not None}
-    seen: dict[tuple, tuple[str, PathLike]] = {}
-    for option, p in given.items():
-        keys: set[tuple] = {("path", os.path.normcase(os.path.realpath(os.fspath(p))))}
-        if (st := _stat(p)) is not None:
-            keys.add(("inode", st.st_dev, st.st_ino))  # hard links and symbolic links to one file
-        for key in keys:
-            if key in seen:
-                first, q = seen[key]
-                raise ValueError(f"{first} and {option} name the same file ({os.fspath(q)!r} and {os.fspath(p)!r}); "
-                                 "give each output its own path")
-            seen[key] = (option, p)
-    return {option: _validate(option, p, overwrite) for option, p in given.items()}
-
-
-def check_writable(path: PathLike, overwrite: bool = False) -> Path:
-    """Validate one output path: :func:`check_outputs` for a single file, with messages naming no option."""
-    return _validate(None, path, overwrite)
-
-
-def prepare_output_dir(path: PathLike, names: Iterable[str], overwrite: bool = False,
-                       option: str = "--out") -> Path:
-    """Validate a directory output (it may not exist yet) and its files; creates nothing (see make_output_dir).
-
-    Args:
-        path: the output directory.
-        names: plain file names to be written in it.
-        overwrite: whether existing files in it may be replaced.
-        option: the option named in error messages.
-
-    Returns:
-        the directory as a ``Path`` (the files are ``directory / name``).
-
-    Raises:
-        NotADirectoryError: ``path`` is not a directory. FileNotFoundError: its parent does not exist (or it is a
-            broken link). PermissionError: it (or its parent) is not writable. ValueError: a name is not a plain
-            file name or repeats. OutputExistsError: a file exists and ``overwrite`` is false.
-    """
-    pre, text, names = f"{option}: ", os.fsdecode(os.fspath(path)), list(names)
-    bad = [n for n in names if n in ("", ".", "..") or "/" in n or os.path.basename(n) != n]
-    if not text or bad or len(set(names)) != len(names):
-        raise ValueError(f"{pre}need a directory and distinct plain file names, got {text!r} and {names}")
-    directory, st = Path(text), _stat(text)
-    if st is None:
-        if _stat(text, follow=False) is not None:
-            raise FileNotFoundError(f"{pre}{text!r} is a broken symbolic link")
-        _check_dir(pre, directory.parent, text)
-        return directory
-    if not stat.S_ISDIR(st.st_mode):
-        raise NotADirectoryError(f"{pre}{text!r} exists and is not a directory")
-    _check_dir(pre, directory, text)
-    for name in names:
-        _validate(option, directory / name, overwrite, probe=False)
-    return directory
-
-
-def make_output_dir(path: PathLike) -> Path:
-    """Create (and return) an output directory validated by :func:`prepare_output_dir`; it may exist already.
-
-    Raises:
-        NotADirectoryError: a non-directory is in the way. OutputError: it cannot be created.
-    """
-    directory = Path(os.fspath(path))
-    try:
-        os.mkdir(directory)  # mode 0o777 & ~umask
-    except FileExistsError:
-        if not directory.is_dir():
-            raise NotADirectoryError(f"{str(directory)!r} exists and is not a directory") from None
-    except OSError as e:
-        raise OutputError(f"cannot create directory {str(directory)!r}: {e.strerror or e}") from e
-    return directory
 
 
 def _umask() -> int:
@@ -233,20 +102,21 @@ def _place(tmp: str, dest: Path, overwrite: bool) -> None:
         os.link(tmp, dest)  # atomic; FileExistsError if the name exists, whatever it is
         return _remove(tmp)
     except FileExistsError:
-        raise _exists("", str(dest)) from None
+        raise exists_error("", str(dest)) from None
     except OSError as e:
         if e.errno not in _NO_HARDLINKS:
             raise
     try:  # no hard links here: reserve the name exclusively, then replace the reservation atomically
         fd = os.open(dest, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o600)
     except FileExistsError:
-        raise _exists("", str(dest)) from None
+        raise exists_error("", str(dest)) from None
     mine = os.fstat(fd)
     os.close(fd)
     try:
         os.replace(tmp, dest)
     except BaseException:
-        if (now := _stat(dest, follow=False)) is not None and (now.st_dev, now.st_ino) == (mine.st_dev, mine.st_ino):
+        now = stat_or_none(dest, follow=False)
+        if now is not None and (now.st_dev, now.st_ino) == (mine.st_dev, mine.st_ino):
             _remove(str(dest))
         raise
 
@@ -267,7 +137,7 @@ def write_atomic(path: PathLike, write: Callable[[BinaryIO], object], overwrite:
         OutputError: writing failed (e.g. ``No space left on device``). ValueError, OSError: an invalid path (see
             :func:`check_outputs`). Other exceptions from ``write`` propagate; no temporary file is left.
     """
-    dest = _validate(None, path, overwrite, probe=False)
+    dest = validate_output(None, path, overwrite, probe=False)
     state: dict[str, str | None] = {"tmp": None}
     restore = _guard_signals(state)
     try:
@@ -436,7 +306,7 @@ def load_npz_meta(path: PathLike) -> dict:
         raise bad("has a 'meta' entry that is not a JSON string")
     try:
         meta = json.loads(str(raw))
-    except ValueError as e:
+    except (ValueError, RecursionError) as e:
         raise bad("has a 'meta' entry that is not valid JSON", e) from e
     if not isinstance(meta, dict):
         raise bad(f"has a 'meta' entry that is a JSON {type(meta).__name__}, not an object")

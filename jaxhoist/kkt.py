@@ -27,7 +27,7 @@ import numpy as np
 
 from .assembly import Blocks
 from .constraints import ConstraintRows
-from .tridiagonal import CyclicFactor, block_tridiagonal_solve, cyclic_factor, cyclic_solve, gauss_jordan, inverse2, mm
+from .tridiagonal import CyclicFactor, Level, block_tridiagonal_solve, cyclic_factor, cyclic_solve, gauss_jordan
 
 __all__ = ["DENSE_ROPE_MAX", "KKTFactor", "block_tridiagonal_solve", "factor", "project", "rope_tridiagonal",
            "solve_factored", "solve_kkt"]
@@ -43,15 +43,19 @@ class KKTFactor(NamedTuple):
     """Factorisation of a block-diagonal ``A`` (:class:`jaxhoist.assembly.Blocks`) for
     :func:`solve_factored`; independent of right-hand sides, row weights and row targets.
 
+    Every field may carry the same leading batch axes (one factor per time step of a plan):
+    :func:`factor` of stacked matrices; slice them off before :func:`solve_factored`.
+
     Attributes:
-        rope: Cyclic-reduction factor of the reduced rope matrices (blocks ``(k, n, 4, 4)``:
-            the rope without its prescribed upper node, node-major (u, theta) pairs), or None
-            when ``inverse`` is used.
+        rope: Cyclic-reduction factor of the reduced rope matrices (the rope without its
+            prescribed upper node, 4x4 blocks of node-major (u, theta) pairs), arrays
+            ``(h, 4, 4, k)`` entries major (:mod:`jaxhoist.tridiagonal`), or None when
+            ``inverse`` is used.
         inverse: Explicit inverses of the reduced rope matrices ``(k, 4n, 4n)`` (n <=
             :data:`DENSE_ROPE_MAX`), or None.
         Z: Response of the free rope DOFs to unit forces on (u_{i,2n}, theta_{i,2n})
             ``(k, n, 4, 2)`` [m/N, rad/(N m)].
-        T0: Columns of the upper node in block 0 ``(k, 4, 2)``.
+        T0: Columns of the upper node in the rope's first block ``(k, 4, 2)``.
         R0: Rows of the upper node over element 0's nodes ``(k, 2, 6)`` (node-major).
         small: The block of the small DOFs ``(m, m)`` (conveyance: m = 3).
     """
@@ -64,7 +68,7 @@ class KKTFactor(NamedTuple):
     small: jnp.ndarray
 
 
-def solve_kkt(A, rhs_dyn, rows: ConstraintRows):
+def solve_kkt(A, rhs_dyn, rows: ConstraintRows, refine: int = 0):
     """Solve the blended saddle-point system.
 
     ``A x - G^T lam = rhs_dyn`` and ``w (G x - b) + (1 - w) c lam = 0``.
@@ -77,12 +81,23 @@ def solve_kkt(A, rhs_dyn, rows: ConstraintRows):
         rows: The constraint rows (G, b, weights, compliance), ``(4k + e)`` of them: the 4k
             rope rows of :mod:`jaxhoist.constraints`, then ``e`` >= 0 extra rows that touch
             only the small DOFs (structured path; the dense path takes any rows).
+        refine: Steps of iterative refinement (``Blocks`` only): the unpivoted elimination
+            of K alone (the static start, whose rope blocks mix N/m and N m/rad scales) leaves
+            a ~1e-10 relative residual; one step brings it to round-off.
 
     Returns:
         ``(x, lam)``: ``(D,)`` and ``(4k + e,)``.
     """
     if isinstance(A, Blocks):
-        return solve_factored(factor(A), rhs_dyn, rows)
+        fac = factor(A)
+        x, lam = solve_factored(fac, rhs_dyn, rows)
+        for _ in range(refine):
+            w, c = rows.weights, rows.compliance
+            # The residual's row part, as a target: w (G dx - b') + (1 - w) c dlam = 0.
+            row_res = jnp.where(w > 0, rows.b - rows.G @ x - (1.0 - w) * c * lam / jnp.where(w > 0, w, 1.0), 0.0)
+            dx, dlam = solve_factored(fac, rhs_dyn + rows.G.T @ lam - A @ x, rows._replace(b=row_res))
+            x, lam = x + dx, lam + dlam
+        return x, lam
     if isinstance(A, KKTFactor):
         return solve_factored(A, rhs_dyn, rows)
     G, w = rows.G, rows.weights
@@ -93,38 +108,68 @@ def solve_kkt(A, rhs_dyn, rows: ConstraintRows):
     return sol[:D], sol[D:]
 
 
-def factor(A: Blocks) -> KKTFactor:
+def factor(A: Blocks, dense: bool = False) -> KKTFactor:
     """Factor a block-diagonal matrix for :func:`solve_factored` (no LAPACK).
 
-    Per rope (vectorised over ropes): the upper-end rows fix u_{i,0} and theta_{i,0}, so those
-    DOFs are eliminated; the reduced rope matrix is block tridiagonal in 4x4 blocks (nodes
-    2j+1, 2j+2 of element j) and is factored by block cyclic reduction (O(n) work in
-    ~log2(n) vectorised levels), or inverted explicitly for n <= :data:`DENSE_ROPE_MAX`; then
-    the response to unit forces at the two lower-end DOFs (u_{i,2n}, theta_{i,2n}).
+    Per rope: the upper-end rows fix u_{i,0} and theta_{i,0}, so those DOFs are eliminated;
+    the reduced rope matrix is block tridiagonal in 4x4 blocks (nodes 2j+1, 2j+2 of element
+    j) and is factored by block cyclic reduction (O(n) work in ~log2(n) levels), and, with
+    ``dense`` and n <= :data:`DENSE_ROPE_MAX`, inverted explicitly; then the response to unit forces at the two
+    lower-end DOFs (u_{i,2n}, theta_{i,2n}). All ropes and leading batch axes form one flat,
+    minor batch axis of the elimination (vectorised across them).
 
     Args:
-        A: ``ropes`` ``(k, n, 6, 6)`` element matrices, ``conv`` ``(m, m)`` small block.
+        A: ``ropes`` ``(..., k, n, 6, 6)`` element matrices, ``conv`` ``(..., m, m)`` small block;
+            ``...``: optional leading batch axes (e.g. the time steps of a plan).
+        dense: Also form the explicit inverses (about 1.5x the factorisation's cost): worth it
+            when one factor serves many right-hand sides (designs sharing parameters), where a
+            solve becomes one GEMM across designs.
 
     Returns:
-        The :class:`KKTFactor`. Depends on ``A`` only: shared by every right-hand side.
+        The :class:`KKTFactor` (with the same leading axes). Depends on ``A`` only: shared by
+        every right-hand side.
     """
-    k, n = A.ropes.shape[:2]
-    L, D, U, T0, R0 = rope_tridiagonal(A.ropes)
+    lead = A.ropes.shape[:-4]
+    k, n = A.ropes.shape[-4:-2]
+    L, D, U, T0, R0 = _rope_blocks(A.ropes.reshape((-1, n, 6, 6)))  # entries major, batch (F,) = (... k)
     cf = cyclic_factor(L, D, U)
-    if n <= DENSE_ROPE_MAX:
-        eye = jnp.broadcast_to(jnp.eye(4 * n, dtype=D.dtype).reshape(n, 4, 4 * n), (k, n, 4, 4 * n))
-        inv = cyclic_solve(cf, eye).reshape(k, 4 * n, 4 * n)
-        return KKTFactor(None, inv, inv[:, :, 4 * n - 2:].reshape(k, n, 4, 2), T0, R0, A.conv)
-    unit = jnp.zeros((k, n, 4, 2), D.dtype).at[:, n - 1, 2:, :].set(jnp.eye(2))  # unit forces on u_2n, theta_2n
-    return KKTFactor(cf, None, cyclic_solve(cf, unit), T0, R0, A.conv)
+    F = D.shape[-1]
+
+    def normal(x, block_axes):  # (entries..., F) -> (..., k, entries...)
+        return jnp.moveaxis(x, -1, 0).reshape(lead + (k,) + x.shape[:block_axes])
+
+    T0, R0 = normal(T0, 2), normal(R0, 2)
+    if dense and n <= DENSE_ROPE_MAX:
+        eye = jnp.broadcast_to(jnp.eye(4 * n, dtype=D.dtype).reshape(n, 4, 4 * n, 1), (n, 4, 4 * n, F))
+        inv = normal(cyclic_solve(cf, eye).reshape(4 * n, 4 * n, F), 2)  # (..., k, 4n, 4n)
+        Z = inv[..., 4 * n - 2:].reshape(inv.shape[:-2] + (n, 4, 2))
+        return KKTFactor(None, inv, Z, T0, R0, A.conv)
+    unit = jnp.zeros((n, 4, 2, F), D.dtype).at[n - 1, 2:].set(jnp.eye(2)[:, :, None])
+    Z = normal(cyclic_solve(cf, unit), 3)
+
+    def stored(x):  # (entries..., F) -> (..., entries..., k): leading axes in front (sliceable), ropes minor
+        x = x.reshape(x.shape[:-1] + lead + (k,))
+        return jnp.moveaxis(x, tuple(range(x.ndim - 1 - len(lead), x.ndim - 1)), tuple(range(len(lead))))
+
+    rope = CyclicFactor(tuple(Level(*(stored(x) for x in lv)) for lv in cf.levels), stored(cf.last))
+    return KKTFactor(rope, None, Z, T0, R0, A.conv)
 
 
 def _rope_solve(fac: KKTFactor, b):
     """Reduced rope solve for right-hand sides ``b`` ``(k, n, 4)``."""
     k, n = b.shape[:2]
     if fac.inverse is not None:
+        # One small GEMV per rope; a GEMM across designs under vmap (the factor is shared).
         return jnp.einsum("kij,kj->ki", fac.inverse, b.reshape(k, 4 * n)).reshape(k, n, 4)
-    return cyclic_solve(fac.rope, b[..., None])[..., 0]
+    x = cyclic_solve(fac.rope, jnp.moveaxis(b, 0, -1)[:, :, None])  # (n, 4, 1, k)
+    return jnp.moveaxis(x[:, :, 0], -1, 0)
+
+
+def _inverse2(A):
+    """Inverses of 2x2 matrices ``(..., 2, 2)`` (adjugate over determinant)."""
+    a, b, c, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
+    adj = jnp.stack([jnp.stack([d, -b], -1), jnp.stack([-c, a], -1)], -2)
+    return adj / (a * d - b * c)[..., None, None]
 
 
 def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
@@ -141,7 +186,7 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
     4. back-substitute; the upper-end reactions follow from the eliminated rows.
 
     Args:
-        fac: :func:`factor` of A.
+        fac: :func:`factor` of A (no leading batch axes).
         rhs_dyn: ``(D,)`` with D = k 2N + m.
         rows: ``4k + e`` rows (see :func:`solve_kkt`).
 
@@ -158,7 +203,7 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
     xt = jnp.stack([r[:k], r[k:2 * k]], axis=1)  # prescribed top values (u, theta), (k, 2)
     nodal = jnp.stack([rr[:, :N], rr[:, N:]], axis=-1)  # (k, N, 2): node-major (u, theta)
     b = nodal[:, 1:].reshape(k, n, 4)
-    b = b.at[:, 0].add(-mm(fac.T0, xt[..., None])[..., 0])  # the top node's columns, moved right
+    b = b.at[:, 0].add(-jnp.sum(fac.T0 * xt[:, None, :], -1))  # the top node's columns, moved right
     y = _rope_solve(fac, b)  # (k, n, 4)
     bnd = y[:, n - 1, 2:]  # (k, 2) lower-end values under the load alone
     S = fac.Z[:, n - 1, 2:, :]  # (k, 2, 2) lower-end response to unit end forces
@@ -166,9 +211,9 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
     H = jnp.stack([G[2 * k:3 * k, k * P:], G[3 * k:4 * k, k * P:]], axis=1)  # (k, 2, m)
     wi, ci, ri = (jnp.stack([x[2 * k:3 * k], x[3 * k:4 * k]], axis=1) for x in (w, c, r))
     blend = wi[:, :, None] * S + jnp.eye(2) * ((1.0 - wi) * ci)[:, :, None]  # (k, 2, 2)
-    Pw = inverse2(blend) * wi[:, None, :]  # blend^-1 W
-    PH = mm(Pw, H)  # (k, 2, m)
-    Pg = mm(Pw, (ri - bnd)[..., None])[..., 0]  # (k, 2)
+    Pw = _inverse2(blend) * wi[:, None, :]  # blend^-1 W
+    PH = jnp.sum(Pw[:, :, :, None] * H[:, None, :, :], axis=2)  # (k, 2, m)
+    Pg = jnp.sum(Pw * (ri - bnd)[:, None, :], axis=2)  # (k, 2)
     schur = fac.small + jnp.sum(H[:, :, :, None] * PH[:, :, None, :], axis=(0, 1))  # (m, m)
     rhs_s = rc + jnp.sum(H * Pg[:, :, None], axis=(0, 1))
     e = G.shape[0] - 4 * k
@@ -180,18 +225,36 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
         xs, lam_extra = z[:m], z[m:]
     else:
         xs, lam_extra = gauss_jordan(schur, rhs_s[:, None])[:, 0], jnp.zeros((0,), rhs_dyn.dtype)
-    mu = Pg - mm(PH, xs[:, None])[..., 0]  # (k, 2)
-    xf = (y + mm(fac.Z, mu[:, None, :, None])[..., 0]).reshape(k, 2 * n, 2)
+    mu = Pg - jnp.sum(PH * xs, axis=2)  # (k, 2)
+    xf = (y + jnp.sum(fac.Z * mu[:, None, None, :], axis=3)).reshape(k, 2 * n, 2)
     nodes = jnp.concatenate([xt[:, None, :], xf], axis=1)  # (k, N, 2)
     xr = jnp.concatenate([nodes[..., 0], nodes[..., 1]], axis=1)
     # Reactions: the top node's rows of element 0 times its nodes, minus the load there.
-    lam_top = mm(fac.R0, nodes[:, :3].reshape(k, 6, 1))[..., 0] - nodal[:, 0]  # (k, 2)
+    lam_top = jnp.sum(fac.R0 * nodes[:, None, :3].reshape(k, 1, 6), axis=2) - nodal[:, 0]  # (k, 2)
     lam = jnp.concatenate([lam_top[:, 0], lam_top[:, 1], mu[:, 0], mu[:, 1], lam_extra])
     return jnp.concatenate([xr.reshape(-1), xs]), lam
 
 
 # Element DOFs (u_a, u_b, u_c, theta_a, theta_b, theta_c) in node-major order (u_a, theta_a, ...).
 _NODE_MAJOR = np.array([0, 3, 1, 4, 2, 5])
+
+
+def _rope_blocks(E):
+    """:func:`rope_tridiagonal` entries major: ``E`` ``(..., n, 6, 6)`` -> L, D, U
+    ``(n, 4, 4, ...)``, T0 ``(4, 2, ...)``, R0 ``(2, 6, ...)`` (the batch axes minor)."""
+    n = E.shape[-3]
+    batch = E.shape[:-3]
+    e = E[..., _NODE_MAJOR, :][..., _NODE_MAJOR].reshape(batch + (n, 3, 2, 3, 2))  # [node a, dof, node b, dof]
+    e = jnp.moveaxis(e, tuple(range(len(batch))), tuple(range(-len(batch), 0)))  # (n, 3, 2, 3, 2, *batch)
+    nb = ((0, 0),) * len(batch)
+    own = e[:, 1:, :, 1:, :].reshape((n, 4, 4) + batch)
+    # Element j >= 1 also contributes its first node (2j, the second node of block j-1).
+    corner = jnp.pad(e[1:, 0, :, 0, :], ((0, 1), (2, 0), (2, 0)) + nb)
+    upper = jnp.pad(e[1:, 0, :, 1:, :].reshape((n - 1, 2, 4) + batch), ((0, 1), (2, 0), (0, 0)) + nb)
+    lower = jnp.pad(e[1:, 1:, :, 0, :].reshape((n - 1, 4, 2) + batch), ((1, 0), (0, 0), (2, 0)) + nb)
+    T0 = e[0, 1:, :, 0, :].reshape((4, 2) + batch)
+    R0 = e[0, 0, :, :, :].reshape((2, 6) + batch)
+    return lower, own + corner, upper, T0, R0
 
 
 def rope_tridiagonal(E):
@@ -202,16 +265,9 @@ def rope_tridiagonal(E):
     column blocks j-1, j, j+1; L_0 = U_{n-1} = 0), T0 ``(k, 4, 2)`` (block 0 on node 0) and
     R0 ``(k, 2, 6)`` (node 0's rows over element 0's nodes, node-major). Static slices only.
     """
-    k, n = E.shape[:2]
-    e = E[:, :, _NODE_MAJOR][:, :, :, _NODE_MAJOR].reshape(k, n, 3, 2, 3, 2)  # [node a, dof, node b, dof]
-    own = e[:, :, 1:, :, 1:, :].reshape(k, n, 4, 4)
-    # Element j >= 1 also contributes its first node (2j, the second node of block j-1).
-    corner = jnp.pad(e[:, 1:, 0, :, 0, :], ((0, 0), (0, 1), (2, 0), (2, 0)))
-    upper = jnp.pad(e[:, 1:, 0, :, 1:, :].reshape(k, n - 1, 2, 4), ((0, 0), (0, 1), (2, 0), (0, 0)))
-    lower = jnp.pad(e[:, 1:, 1:, :, 0, :].reshape(k, n - 1, 4, 2), ((0, 0), (1, 0), (0, 0), (2, 0)))
-    T0 = e[:, 0, 1:, :, 0, :].reshape(k, 4, 2)
-    R0 = e[:, 0, 0, :, :, :].reshape(k, 2, 6)
-    return lower, own + corner, upper, T0, R0
+    L, D, U, T0, R0 = _rope_blocks(E)
+    blocks = [jnp.moveaxis(x, (0, 1, 2), (-3, -2, -1)) for x in (L, D, U)]
+    return (*blocks, jnp.moveaxis(T0, (0, 1), (-2, -1)), jnp.moveaxis(R0, (0, 1), (-2, -1)))
 
 
 def project(M, G, weights, x, target):

@@ -18,7 +18,7 @@ import dataclasses
 
 import jax.numpy as jnp
 
-from ._pytree import as_float, check, is_concrete, pytree_dataclass, set_field, static_field
+from ._pytree import Leaf, as_float, check, is_concrete, pytree_dataclass, set_field, static_field
 
 # Shift used to take one-sided limits of a piecewise acceleration at a grid time (s).
 # Far below any time step, far above the round-off of t = i * dt.
@@ -101,10 +101,10 @@ class TrapezoidalProfile:
     length at t = 0 is :attr:`start_length`. Defaults: 30 m -> 1566 m, 16 m/s, 1 m/s^2 (112 s).
     """
 
-    l0: jnp.ndarray = 30.0
-    l_max: jnp.ndarray = 1566.0
-    v_max: jnp.ndarray = 16.0
-    a_max: jnp.ndarray = 1.0
+    l0: Leaf = 30.0
+    l_max: Leaf = 1566.0
+    v_max: Leaf = 16.0
+    a_max: Leaf = 1.0
     direction: str = static_field(default="lower")
 
     def __post_init__(self):
@@ -180,8 +180,8 @@ class ConstantLength:
     ``duration`` [s] is the default simulated time (10 s).
     """
 
-    length: jnp.ndarray = 500.0
-    duration: jnp.ndarray = 10.0
+    length: Leaf = 500.0
+    duration: Leaf = 10.0
 
     def __post_init__(self):
         for name in ("length", "duration"):

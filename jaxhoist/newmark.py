@@ -152,7 +152,22 @@ def step_matrix(system, dt, beta, gamma):
     return combine_matrices((1.0, M), (gamma * dt, C), (beta * dt**2, K))
 
 
-def step_acceleration(system, rows: ConstraintRows, Qp, Vp, dt, beta, gamma, factor=None):
+def dynamic_load(system, V, Q, ck=None):
+    """The load F - C V - K Q ``(D,)`` of the equation of motion.
+
+    ``ck``: optional :func:`jaxhoist.assembly.load_matrix` of (C, K) (``Blocks`` systems): the
+    ropes' part is then one dense product per rope.
+    """
+    _, C, K, F = system
+    if ck is None:
+        return F - C @ V - K @ Q
+    k, P = ck.shape[0], ck.shape[1]
+    VQ = jnp.concatenate([V[: k * P].reshape(k, P), Q[: k * P].reshape(k, P)], axis=1)
+    rope = F[: k * P] - jnp.einsum("kij,kj->ki", ck, VQ).reshape(-1)
+    return jnp.concatenate([rope, F[k * P:] - C.conv @ V[k * P:] - K.conv @ Q[k * P:]])
+
+
+def step_acceleration(system, rows: ConstraintRows, Qp, Vp, dt, beta, gamma, factor=None, load=None):
     """Solve for A_{n+1} and lambda_{n+1} given the predictors and the rows at t_{n+1}.
 
     Solves ``(M + gamma dt C + beta dt^2 K) A - G^T lambda = F - C Vp - K Qp`` with the
@@ -162,18 +177,21 @@ def step_acceleration(system, rows: ConstraintRows, Qp, Vp, dt, beta, gamma, fac
     Args:
         system: ``(M, C, K, F)`` with ``Blocks`` (structured solve) or dense matrices.
         rows: Constraint rows at t_{n+1} (``rows.compliance`` built with this ``beta``).
-        Qp, Vp: Predictors ``(D,)``.
-        dt: Step [s]. beta, gamma: Effective Newmark constants.
+        Qp: Displacement predictor ``(D,)``.
+        Vp: Velocity predictor ``(D,)``.
+        dt: Step [s].
+        beta: Effective Newmark beta'.
+        gamma: Effective Newmark gamma'.
         factor: Optional :class:`jaxhoist.kkt.KKTFactor` of :func:`step_matrix` (same dt,
             beta, gamma); None: formed here.
+        load: Optional :func:`dynamic_load` at (Vp, Qp); None: formed here.
 
     Returns:
         ``(A, lam)``: accelerations ``(D,)`` and multipliers ``(4k,)`` [N, N m].
     """
-    _, C, K, F = system
     target = (rows.b - rows.G @ Qp) / (beta * dt**2)
     A = step_matrix(system, dt, beta, gamma) if factor is None else factor
-    return solve_kkt(A, F - C @ Vp - K @ Qp, rows._replace(b=target))
+    return solve_kkt(A, dynamic_load(system, Vp, Qp) if load is None else load, rows._replace(b=target))
 
 
 def step(system, rows: ConstraintRows, state: Kinematics, dt, co: Coefficients):
@@ -208,13 +226,14 @@ def consistent_acceleration(system, rows: ConstraintRows, ddb, Q, V, dt, beta, f
         system: ``(M, C, K, F)`` at the instant.
         rows: Constraint rows at the instant (``rows.b`` the positions' targets).
         ddb: d2b/dt2 ``(4k,)``.
-        Q, V: State ``(D,)``.
-        dt: Step [s]; beta: the step's effective beta'.
+        Q: Displacements ``(D,)``.
+        V: Velocities ``(D,)``.
+        dt: Step [s].
+        beta: The step's effective beta'.
         factor: Optional :class:`jaxhoist.kkt.KKTFactor` of M; None: M itself is solved with.
 
     Returns:
         ``(A, lam)``.
     """
-    M, C, K, F = system
     target = ddb - (rows.G @ Q - rows.b) / (beta * dt**2)
-    return solve_kkt(M if factor is None else factor, F - C @ V - K @ Q, rows._replace(b=target))
+    return solve_kkt(system[0] if factor is None else factor, dynamic_load(system, V, Q), rows._replace(b=target))

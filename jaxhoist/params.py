@@ -3,10 +3,12 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ._pytree import as_float, broadcast_rope, check, pytree_dataclass, set_field, static_field
+from ._pytree import Leaf, as_float, broadcast_rope, check, pytree_dataclass, set_field, static_field
 
 #: Rope fields: one value per rope, stored as ``(k,)`` float64 arrays.
 ROPE_FIELDS = ("rho", "J", "Qa", "Qb", "Qc", "Qd", "zeta_u", "zeta_th")
+#: Optional fields (None when not given).
+OPTIONAL_FIELDS = ("breaking_force",)
 #: Scalar fields of the conveyance, guides and drums.
 SCALAR_FIELDS = ("m_c", "J_cx", "J_cz", "k_c", "c_c", "r1", "r2", "d", "R", "g")
 
@@ -46,28 +48,31 @@ class HoistParams:
       axis (theta_c), J_cz [kg m^2] inertia about the horizontal axis (phi_c), k_c [N/m] and
       c_c [N s/m] guide stiffness and damping, r1, r2 [m] guide lever arms, d [m] distance
       between adjacent ropes, R [m] drum radius, g [m/s^2] gravity.
+    Optional: breaking_force [N] the minimum breaking force of each rope (a scalar or ``(k,)``;
+      None, the default: not given, and no rule or metric invents one).
     ``n_ropes`` (k) is static. Rope i is attached at s_i d from the conveyance centre,
     s_i = (k + 1)/2 - i (docs/model.md).
     """
 
-    rho: jnp.ndarray
-    J: jnp.ndarray
-    Qa: jnp.ndarray
-    Qb: jnp.ndarray
-    Qc: jnp.ndarray
-    Qd: jnp.ndarray
-    zeta_u: jnp.ndarray
-    zeta_th: jnp.ndarray
-    m_c: jnp.ndarray
-    J_cx: jnp.ndarray
-    J_cz: jnp.ndarray
-    k_c: jnp.ndarray
-    c_c: jnp.ndarray
-    r1: jnp.ndarray
-    r2: jnp.ndarray
-    d: jnp.ndarray
-    R: jnp.ndarray
-    g: jnp.ndarray = 9.81
+    rho: Leaf
+    J: Leaf
+    Qa: Leaf
+    Qb: Leaf
+    Qc: Leaf
+    Qd: Leaf
+    zeta_u: Leaf
+    zeta_th: Leaf
+    m_c: Leaf
+    J_cx: Leaf
+    J_cz: Leaf
+    k_c: Leaf
+    c_c: Leaf
+    r1: Leaf
+    r2: Leaf
+    d: Leaf
+    R: Leaf
+    g: Leaf = 9.81
+    breaking_force: Leaf | None = None
     n_ropes: int = static_field(default=2)
 
     def __post_init__(self):
@@ -76,6 +81,8 @@ class HoistParams:
             raise ValueError(f"n_ropes = {k!r} is invalid; it must be an integer >= 1")
         for name in ROPE_FIELDS:
             set_field(self, name, broadcast_rope(getattr(self, name), k, name))
+        if self.breaking_force is not None:
+            set_field(self, "breaking_force", broadcast_rope(self.breaking_force, k, "breaking_force"))
         for name in SCALAR_FIELDS:
             value = as_float(getattr(self, name), name)
             if value.ndim != 0:
@@ -111,8 +118,10 @@ class HoistParams:
 
     def to_dict(self) -> dict:
         """Plain-Python dictionary (lists for rope fields), e.g. for JSON metadata."""
-        out = {name: [float(x) for x in getattr(self, name)] for name in ROPE_FIELDS}
+        out: dict = {name: [float(x) for x in getattr(self, name)] for name in ROPE_FIELDS}
         out.update({name: float(getattr(self, name)) for name in SCALAR_FIELDS})
+        if self.breaking_force is not None:
+            out["breaking_force"] = [float(x) for x in self.breaking_force]
         out["n_ropes"] = self.n_ropes
         return out
 
@@ -125,6 +134,8 @@ def check_values(params: HoistParams) -> None:
     """
     for name, (rule, ok) in _RULES.items():
         check(f"HoistParams.{name}", getattr(params, name), rule, ok)
+    if params.breaking_force is not None:
+        check("HoistParams.breaking_force", params.breaking_force, "> 0 [N]", lambda x: x > 0)
     # Costello's stiffness must be positive definite, or the rope has no stable rest state.
     p = params
     check("HoistParams Qa*Qd - Qb*Qc", p.Qa * p.Qd - p.Qb * p.Qc,

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ._pytree import pytree_dataclass, static_field
+from ._pytree import Leaf, pytree_dataclass, static_field
 from .motion import check_direction, check_travel, scalar_field
 
 
@@ -21,11 +21,11 @@ class SCurveProfile:
     Defaults: 30 m -> 1566 m, 16 m/s, 1 m/s^2, 0.5 m/s^3 (114 s).
     """
 
-    l0: jnp.ndarray = 30.0
-    l_max: jnp.ndarray = 1566.0
-    v_max: jnp.ndarray = 16.0
-    a_max: jnp.ndarray = 1.0
-    j_max: jnp.ndarray = 0.5
+    l0: Leaf = 30.0
+    l_max: Leaf = 1566.0
+    v_max: Leaf = 16.0
+    a_max: Leaf = 1.0
+    j_max: Leaf = 0.5
     direction: str = static_field(default="lower")
 
     def __post_init__(self):

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import as_float, is_concrete, pytree_dataclass, set_field
+from ._pytree import Leaf, as_float, is_concrete, pytree_dataclass, set_field
 from .motion import SIDE_EPS
 
 MIN_SAMPLES = 4
@@ -112,14 +112,14 @@ class TabulatedProfile:
     to the samples still flow through them when the profile is built inside the transformed
     function (``jax.grad(lambda l: TabulatedProfile(t, l).kinematics(s)[0])``).
 
-    Args:
+    Attributes:
         t: sample times [s], shape ``(N,)``, N >= 4, strictly increasing, ``t[0] == 0``.
         l: rope lengths [m] at the samples, shape ``(N,)``, all > 0.
     """
 
-    t: jnp.ndarray
-    l: jnp.ndarray
-    moments: jnp.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    t: Leaf
+    l: Leaf
+    moments: Leaf = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         arrays = {}
@@ -234,7 +234,7 @@ class TabulatedProfile:
 def integrate_velocity(t, v, l0) -> np.ndarray:
     """Lengths [m] at the samples from velocity samples, integrating their not-a-knot spline exactly.
 
-    Args:
+    Attributes:
         t: sample times [s], shape ``(N,)``, strictly increasing from 0, N >= 4.
         v: velocities [m/s] at the samples, shape ``(N,)``.
         l0: length at t = 0 [m], > 0.

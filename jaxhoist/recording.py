@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import jax.numpy as jnp
 
 from .constraints import rhs, row_weights
@@ -82,7 +84,8 @@ def interval_start(shapes: Result) -> Result:
 
 def accumulate(acc: Result, rec: Result) -> Result:
     """Fold one step's record into the interval accumulator (sums, last t, max, any, all)."""
-    ops = {"last": lambda a, r: r, "max": jnp.maximum, "any": jnp.logical_or, "all": jnp.logical_and}
+    ops: dict[str, Callable] = {"last": lambda a, r: r, "max": jnp.maximum, "any": jnp.logical_or,
+                                "all": jnp.logical_and}
     return Result(
         **{
             name: ops.get(INTERVAL_RULES.get(name, ""), jnp.add)(a, r)

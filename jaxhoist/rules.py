@@ -156,7 +156,7 @@ def is_emergency_stop(profile: Any) -> bool:
 
 @dataclasses.dataclass(frozen=True)
 class BrakeDecelerationRule(Rule):
-    """Emergency-stop deceleration of the conveyance within [``lower``, ``upper``] [m/s^2].
+    """Emergency-stop deceleration of the conveyance between ``lower`` and ``upper`` (m/s^2).
 
     The lower bound applies to the mean deceleration of the conveyance while braking (the brake
     must be effective): over the profile's ``brake_time`` .. ``stop_time`` where it has them (an

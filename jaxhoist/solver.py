@@ -18,12 +18,12 @@ RECORD_MODES = ("point", "mean")
 
 def is_int(x) -> bool:
     """True for a Python or NumPy integer (not a bool)."""
-    return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+    return bool(isinstance(x, (int, np.integer)) and not isinstance(x, bool))
 
 
 def is_positive(x) -> bool:
     """True for a finite real number > 0 (not a bool)."""
-    return (
+    return bool(
         isinstance(x, (int, float, np.floating, np.integer))
         and not isinstance(x, bool)
         and math.isfinite(x)

@@ -18,11 +18,11 @@ import jax
 import jax.numpy as jnp
 
 from . import constraints as cons
-from .assembly import Layout, assemble, integral_basis
+from .assembly import Layout, assemble, integral_basis, load_matrix
 from .contact import new_mask, smooth_contact_system, smooth_step
-from .kkt import KKTFactor, factor, project, solve_kkt
+from .kkt import DENSE_ROPE_MAX, KKTFactor, factor, project, solve_kkt
 from .newmark import algorithmic_acceleration, alpha_predict, compliance, consistent_acceleration, correct
-from .newmark import step_acceleration, step_matrix
+from .newmark import dynamic_load, step_acceleration, step_matrix
 from .recording import record
 from .result import Result
 from .solver import SolverConfig, coefficients
@@ -54,9 +54,11 @@ class State(NamedTuple):
 class Frame(NamedTuple):
     """Everything time-dependent at one instant: l [m], the system, the rows' b, db/dt,
     d2b/dt2 ``(4k,)``, the upper-end deviation e ``(k,)`` [m], the row compliances, and the
-    :class:`jaxhoist.kkt.KKTFactor` of the step matrix M + gamma' dt C + beta' dt^2 K (None
-    when not asked for). The factor depends on parameters, l, v, a and dt only: under ``vmap``
-    over drive deviations it is unbatched, one factorisation for the whole batch."""
+    :class:`jaxhoist.kkt.KKTFactor` of the step matrix M + gamma' dt C + beta' dt^2 K and, for
+    short ropes (n <= ``kkt.DENSE_ROPE_MAX``), the dense [C | K] rope blocks of the load
+    (:func:`jaxhoist.assembly.load_matrix`) (both None when not asked for). They depend on
+    parameters, l, v, a and dt only: under ``vmap`` over drive deviations they are unbatched,
+    computed once for the whole batch."""
 
     length: jnp.ndarray
     system: tuple
@@ -66,6 +68,7 @@ class Frame(NamedTuple):
     e: jnp.ndarray
     comp: jnp.ndarray
     factor: KKTFactor | None = None
+    ck: jnp.ndarray | None = None
 
 
 class Plan(NamedTuple):
@@ -86,21 +89,24 @@ class Plan(NamedTuple):
 
 class Context(NamedTuple):
     """Per-run constants: DOF layout (static), constraint matrix G ``(4k, D)``, integral basis,
-    the sorted jump times of a(t) ``(J,)`` [s], and the name of the vmapped batch axis when
-    the run is one design of a batch (static, or None)."""
+    the sorted jump times of a(t) ``(J,)`` [s], the name of the vmapped batch axis when the
+    run is one design of a batch (static, or None), and whether the designs of that batch
+    share the system matrices (static: parameters unbatched; the step factor then also holds
+    the explicit rope inverses, so that each design's solve is one GEMM across the batch)."""
 
     layout: Layout
     G: jnp.ndarray
     basis: dict
     jumps: jnp.ndarray
     batch_axis: str | None = None
+    shared: bool = False
 
 
-def prepare(params, profile, dev, cfg: SolverConfig, batch_axis: str | None = None):
+def prepare(params, profile, dev, cfg: SolverConfig, batch_axis: str | None = None, shared: bool = False):
     """The run's :class:`Context` and the deviation broadcast to the ropes."""
     layout = Layout(params.n_ropes, cfg.n_elements)
     jumps = jnp.sort(jnp.asarray(profile.jump_times, dtype=jnp.float64).reshape(-1))
-    ctx = Context(layout, cons.matrix(params, layout), integral_basis(cfg.n_elements), jumps, batch_axis)
+    ctx = Context(layout, cons.matrix(params, layout), integral_basis(cfg.n_elements), jumps, batch_axis, shared)
     return ctx, dev.for_ropes(params.n_ropes)
 
 
@@ -130,8 +136,9 @@ def frame(params, profile, dev, cfg: SolverConfig, ctx: Context, t, dt, side: in
     co = coefficients(cfg)
     comp = jnp.concatenate([jnp.ones(2 * k), compliance(stiff, dt, co.beta_eff), jnp.ones(k)])
     system = assemble(params, l, v, a, cfg.n_elements, ctx.basis, cfg.formulation)
-    fac = factor(step_matrix(system, dt, co.beta_eff, co.gamma_eff)) if factored else None
-    return Frame(l, system, cons.rhs(e), cons.rhs(de), cons.rhs(dde), e, comp, fac)
+    fac = factor(step_matrix(system, dt, co.beta_eff, co.gamma_eff), ctx.shared) if factored else None
+    ck = load_matrix(system.C, system.K) if factored and cfg.n_elements <= DENSE_ROPE_MAX else None
+    return Frame(l, system, cons.rhs(e), cons.rhs(de), cons.rhs(dde), e, comp, fac, ck)
 
 
 def jumps_at(profile, t):
@@ -141,12 +148,27 @@ def jumps_at(profile, t):
     return a_left != a_right
 
 
-def plan(params, profile, dev, cfg: SolverConfig, ctx: Context, i) -> Plan:
-    """The :class:`Plan` of grid step ``i`` -> ``i + 1`` (t = i dt); vmappable over ``i``."""
+def plan(params, profile, dev, cfg: SolverConfig, ctx: Context, i, factored: bool = True) -> Plan:
+    """The :class:`Plan` of grid step ``i`` -> ``i + 1`` (t = i dt)."""
     dt = cfg.dt
     t0, t1 = i * dt, (i + 1) * dt
     inside = jnp.any((ctx.jumps > t0 + JUMP_TOLERANCE) & (ctx.jumps < t1 - JUMP_TOLERANCE))
-    return Plan(frame(params, profile, dev, cfg, ctx, t1, dt, -1), jumps_at(profile, t1), inside)
+    return Plan(frame(params, profile, dev, cfg, ctx, t1, dt, -1, factored), jumps_at(profile, t1), inside)
+
+
+def plans(params, profile, dev, cfg: SolverConfig, ctx: Context, i0, count: int) -> Plan:
+    """The :class:`Plan` of the ``count`` grid steps from ``i0``, stacked ``(count, ...)``.
+
+    Kinematics and assembly are vmapped over the steps; the step matrices are then factored
+    together (:func:`jaxhoist.kkt.factor` of the stack), steps and ropes forming one long
+    minor batch axis of the elimination: a few large, vectorised kernels for many steps.
+    """
+    pl = jax.vmap(lambda j: plan(params, profile, dev, cfg, ctx, i0 + j, factored=False))(jnp.arange(count))
+    co = coefficients(cfg)
+    fac = factor(step_matrix(pl.frame.system, cfg.dt, co.beta_eff, co.gamma_eff), ctx.shared)
+    sys_ = pl.frame.system
+    ck = jax.vmap(load_matrix)(sys_.C, sys_.K) if cfg.n_elements <= DENSE_ROPE_MAX else None
+    return pl._replace(frame=pl.frame._replace(factor=fac, ck=ck))
 
 
 def restart_accelerations(params, cfg: SolverConfig, ctx: Context, fr: Frame, Q, V, mask, dt, mass_factor=None):
@@ -176,43 +198,38 @@ def substep(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State,
         jump = jumps_at(profile, t1)
     Qp, Vp = alpha_predict(state.Q, state.V, state.A, state.A_alg, dt, co)
     rows = cons.ConstraintRows(G, fr.b, cons.row_weights(state.mask), fr.comp)
+    load = dynamic_load(fr.system, Vp, Qp, fr.ck)
     if cfg.slack == "smooth":
-        A1, lam = smooth_step(params, cfg, G, fr.system, rows, fr.length, Qp, Vp, dt, fr.factor)
+        A1, lam = smooth_step(params, cfg, G, fr.system, rows, fr.length, Qp, Vp, dt, fr.factor, load)
     else:
-        A1, lam = step_acceleration(fr.system, rows, Qp, Vp, dt, beta, gamma, fr.factor)
+        A1, lam = step_acceleration(fr.system, rows, Qp, Vp, dt, beta, gamma, fr.factor, load)
     Q1, V1 = correct(Qp, Vp, A1, dt, beta, gamma)
     A_alg1 = algorithmic_acceleration(state.A, state.A_alg, A1, co)
 
     mask = new_mask(params, cfg, ctx.layout, G, Q1, state.mask, fr.length)
-    if cfg.slack == "hard":
-        # Plastic impact at re-attachment: project positions and velocities onto the active
-        # constraints with the mass metric (momentum-conserving).
-        reattach = jnp.any(mask > state.mask)
-        w1 = cons.row_weights(mask)
+    hard = cfg.slack == "hard"
+    reattach = jnp.any(mask > state.mask) if hard else jnp.asarray(False)
+    restart = jnp.any(mask != state.mask) | jump if hard else jump
 
-        def impact(QV):
-            # Rare (re-attachments only). The structured solve, not a dense LU: under vmap a
-            # batched LAPACK call inside the loop can deadlock XLA's CPU thread pool; the
-            # mass factor is unbatched when the designs share parameters.
-            fac = factor(fr.system.M)
-            new = [project(fac, G, w1, x, target)[0] for x, target in zip(QV, (fr.b, fr.db))]
-            return jnp.where(reattach, new[0], QV[0]), jnp.where(reattach, new[1], QV[1])
-
-        Q1, V1 = jax.lax.cond(any_design(reattach, ctx), impact, lambda QV: QV, (Q1, V1))
-        changed = jnp.any(mask != state.mask)
-    else:
-        changed = jnp.asarray(False)
-
-    restart = changed | jump
-
-    def restart_fn(_):
-        # Rare (jumps of a(t), slack changes): the right limit's frame, without the step factor.
+    def rare(_):
+        # Re-attachments, slack changes, jumps of a(t): one branch, one factorisation of M
+        # (the mass depends on l only: the same at both limits of a(t)). The structured solve,
+        # not a dense LU: under vmap a batched LAPACK call inside the loop can deadlock XLA's
+        # CPU thread pool; the factor is unbatched when the designs share parameters.
         fr_r = frame(params, profile, dev, cfg, ctx, t1, dt, +1, factored=False)
-        A_r, lam_r = restart_accelerations(params, cfg, ctx, fr_r, Q1, V1, mask, dt)
+        mass = factor(fr_r.system.M)
+        Qr, Vr = Q1, V1
+        if hard:
+            # Plastic impact at re-attachment: project positions and velocities onto the active
+            # constraints with the mass metric (momentum-conserving).
+            w1 = cons.row_weights(mask)
+            Qr = jnp.where(reattach, project(mass, G, w1, Q1, fr_r.b)[0], Q1)
+            Vr = jnp.where(reattach, project(mass, G, w1, V1, fr_r.db)[0], V1)
+        A_r, lam_r = restart_accelerations(params, cfg, ctx, fr_r, Qr, Vr, mask, dt, mass)
         # A restart resets the algorithmic acceleration too.
-        return jnp.where(restart, A_r, A1), jnp.where(restart, A_r, A_alg1), jnp.where(restart, lam_r, lam)
+        return Qr, Vr, jnp.where(restart, A_r, A1), jnp.where(restart, A_r, A_alg1), jnp.where(restart, lam_r, lam)
 
-    A1, A_alg1, lam = jax.lax.cond(any_design(restart, ctx), restart_fn, lambda _: (A1, A_alg1, lam), None)
+    Q1, V1, A1, A_alg1, lam = jax.lax.cond(any_design(restart, ctx), rare, lambda _: (Q1, V1, A1, A_alg1, lam), None)
     return State(Q1, V1, A1, lam, mask, A_alg1)
 
 
@@ -232,17 +249,22 @@ def step(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, i,
         return substep(params, profile, dev, cfg, ctx, s, t1, dt, pl.frame, pl.jump)
 
     def split(s):
-        def land(carry, tj):
+        # Sub-steps landing on each jump inside the step, then one back to the grid: a single
+        # scan over the landing times (one compiled copy of the sub-step).
+        ends = jnp.concatenate([jumps, jnp.reshape(t1, (1,))])
+        last = jnp.arange(ends.shape[0]) == jumps.shape[0]
+
+        def land(carry, x):
             s, tc = carry
-            go = (tj > tc + JUMP_TOLERANCE) & (tj < t1 - JUMP_TOLERANCE)
+            tj, final = x
+            go = final | ((tj > tc + JUMP_TOLERANCE) & (tj < t1 - JUMP_TOLERANCE))
             # A harmless length where the sub-step is discarded (no inf / NaN in gradients).
             h = jnp.where(go, tj - tc, dt)
             landed = substep(params, profile, dev, cfg, ctx, s, jnp.where(go, tj, t1), h)
             s = jax.tree_util.tree_map(lambda new, old: jnp.where(go, new, old), landed, s)
             return (s, jnp.where(go, tj, tc)), None
 
-        (s, tc), _ = jax.lax.scan(land, (s, t0), jumps)
-        return substep(params, profile, dev, cfg, ctx, s, t1, t1 - tc)
+        return jax.lax.scan(land, (s, t0), (ends, last))[0][0]
 
     if jumps.shape[0] == 0:
         return plain(state)
@@ -259,9 +281,10 @@ def sample(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, 
 def initial_state(params, profile, dev, cfg: SolverConfig, ctx: Context) -> State:
     """Static equilibrium (or Q = 0) at t = 0, then consistent accelerations at t = 0+.
 
-    All solves are structured (:mod:`jaxhoist.kkt`, no LAPACK): K alone, at the static start,
-    is less well conditioned than the step matrix but still solved to ~1e-11 relative of the
-    dense pivoted LU (tests/test_kkt.py).
+    All solves are structured (:mod:`jaxhoist.kkt`, no LAPACK anywhere in a run: a batched
+    LAPACK LU under ``vmap`` can deadlock XLA's CPU thread pool). K alone, at the static start,
+    is far less well conditioned than the step matrix: one step of iterative refinement brings
+    the unpivoted solve to round-off (it then agrees with the dense pivoted LU to ~1e-13).
     """
     G = ctx.G
     k = params.n_ropes
@@ -274,7 +297,7 @@ def initial_state(params, profile, dev, cfg: SolverConfig, ctx: Context) -> Stat
         # K(l0, v = 0, a = 0) Q = F(...) + G^T lambda with all constraints exact.
         l_start, _, _ = profile.kinematics(0.0)
         st = assemble(params, l_start, 0.0, 0.0, cfg.n_elements, ctx.basis, cfg.formulation)
-        Q, _ = solve_kkt(st.K, st.F, cons.ConstraintRows(G, fr.b, w, jnp.ones(4 * k)))
+        Q, _ = solve_kkt(st.K, st.F, cons.ConstraintRows(G, fr.b, w, jnp.ones(4 * k)), refine=1)
     else:
         Q, _ = project(M, G, w, jnp.zeros(D), fr.b)
     V, _ = project(M, G, w, jnp.zeros(D), fr.db)

@@ -114,7 +114,7 @@ def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: in
 
 def _total(tree):
     """Sum of every float entry of ``tree``: uses all outputs, so none is dead code."""
-    leaves = [jnp.sum(x) for x in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+    leaves = [jnp.sum(x) for x in map(jnp.asarray, jax.tree_util.tree_leaves(tree)) if jnp.issubdtype(x.dtype, jnp.floating)]
     return sum(leaves)
 
 

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from . import constraints as cons
-from ._pytree import pytree_dataclass, static_field
+from ._pytree import Leaf, pytree_dataclass, static_field
 from .assembly import Layout, assemble, integral_basis, node_sum
 from .elements import gauss_legendre, shape
 from .newmark import Kinematics, consistent_acceleration, newmark_coefficients
@@ -57,12 +57,12 @@ class Manufactured:
     """
 
     kind: str = static_field(default="wave")
-    l0: jnp.ndarray = 30.0
-    v0: jnp.ndarray = 0.0
-    a0: jnp.ndarray = 0.0
-    amplitude_u: jnp.ndarray = 1e-3
-    amplitude_theta: jnp.ndarray = 0.05
-    frequency_hz: jnp.ndarray = 20.0
+    l0: Leaf = 30.0
+    v0: Leaf = 0.0
+    a0: Leaf = 0.0
+    amplitude_u: Leaf = 1e-3
+    amplitude_theta: Leaf = 0.05
+    frequency_hz: Leaf = 20.0
 
     def __post_init__(self):
         if self.kind not in MANUFACTURED_KINDS:
@@ -167,8 +167,8 @@ def _exact_state(sol, layout, t):
 class MMSError(NamedTuple):
     """Largest nodal errors over the run, relative to the largest |u|, |theta| of the solution."""
 
-    u: jnp.ndarray
-    theta: jnp.ndarray
+    u: Leaf
+    theta: Leaf
 
     @property
     def max(self):

@@ -27,3 +27,19 @@ def _fresh_jax_caches():
     hundreds of them (one XLA compile segfaulted late in a single-process run)."""
     yield
     jax.clear_caches()
+
+
+@pytest.fixture(scope="session")
+def paper_params():
+    """The paper's Table 1 hoist (2 ropes)."""
+    import jaxhoist as jh
+
+    return jh.HoistParams.paper()
+
+
+@pytest.fixture(scope="session")
+def paper_profile():
+    """The paper's trapezoidal descent, 30 m -> 1566 m at 16 m/s and 1 m/s^2 (112 s)."""
+    import jaxhoist as jh
+
+    return jh.TrapezoidalProfile()

@@ -13,7 +13,7 @@ P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
 
 
 def _hard_imbalance(xis):
-    devs = jax.vmap(lambda x: design._deviation(x, 0.0, 2))(jnp.asarray(xis))
+    devs = jax.vmap(lambda x: design.radius_error_deviation(x, 0.0, 2))(jnp.asarray(xis))
     return np.asarray(metrics.tension_imbalance(jh.sweep(P, PROFILE, devs, CFG.replace(slack="hard"))))
 
 
@@ -45,7 +45,7 @@ def test_infeasible_limit_is_reported():
 
 def test_superposition_is_exact_and_allocation_feasible():
     cfg = CFG.replace(t_end=10.0)
-    alloc = design.allocate_tolerances(0.10, samples=32, config=cfg, steps=100, verify=4)
+    alloc = design.allocate_tolerances(0.10, samples=32, config=cfg, steps=100, verify=4, confidence=None)
     assert alloc.t_xi > 0 and alloc.t_kappa > 0
     np.testing.assert_allclose(alloc.p95, 0.10, rtol=1e-6)  # active constraint at the optimum
     assert alloc.verify_max_abs_error < 1e-9  # superposed = re-simulated (tight ropes)
@@ -55,7 +55,7 @@ def test_superposition_is_exact_and_allocation_feasible():
     # Cost optimality: moving along the constraint (more radius, less roundness or the
     # reverse) can only cost more.
     basis = design.basis_responses(P, PROFILE, cfg)
-    draws = design._draws(jax.random.PRNGKey(0), 32, 2)
+    draws = design.uniform_draws(jax.random.PRNGKey(0), 32, 2)
     cost = lambda a, b: 1.0 / a + 1.0 / b  # noqa: E731
     for f in (0.8, 1.25):
         a = alloc.t_xi * f
@@ -65,3 +65,23 @@ def test_superposition_is_exact_and_allocation_feasible():
             p = float(design.sample_p95(basis, a, mid, draws)[0])
             lo, hi = (mid, hi) if p <= 0.10 else (lo, mid)
         assert cost(a, lo) >= alloc.cost * (1 - 1e-3)
+
+
+def test_bound_rank_against_the_binomial():
+    from scipy.stats import binom
+
+    for n in (59, 64, 100, 400):
+        r = design.bound_rank(n)
+        assert binom.cdf(r - 1, n, 0.95) >= 0.95 > binom.cdf(r - 2, n, 0.95)
+    assert design.bound_rank(64) == 64  # the sample maximum
+    with pytest.raises(ValueError, match="samples >= 59"):
+        design.bound_rank(58)
+
+
+def test_allocation_on_the_confidence_bound_holds_on_fresh_drums():
+    cfg = CFG.replace(t_end=10.0)
+    alloc = design.allocate_tolerances(0.10, samples=64, config=cfg, steps=100, verify=0)
+    assert alloc.confidence == 0.95 and alloc.bound_rank == 64
+    np.testing.assert_allclose(alloc.p95_bound, 0.10, rtol=1e-6)  # the bound is the active constraint
+    assert alloc.p95 < alloc.p95_bound  # the sample P95 sits below its bound
+    assert alloc.fresh_p95 <= 0.10  # and a fresh sample 16x larger stays within the limit

@@ -19,15 +19,20 @@ import pytest
 from jaxhoist import io
 
 IO_FILE = Path(io.__file__)
-# Children load io.py on its own (no jax import: fast); numpy is stubbed where the interpreter lacks it.
+# Children load io.py (and outputs.py beside it) as a stand-in package without running jaxhoist/__init__.py (no jax
+# import: fast); numpy is stubbed where the interpreter lacks it.
 PRELUDE = textwrap.dedent("""
     import importlib.util, json, os, sys, time, types
     try:
         import numpy
     except ImportError:
         sys.modules["numpy"] = types.ModuleType("numpy")
-    spec = importlib.util.spec_from_file_location("jhio", sys.argv[1])
+    pkg = types.ModuleType("jhpkg")
+    pkg.__path__ = [os.path.dirname(os.path.abspath(sys.argv[1]))]
+    sys.modules["jhpkg"] = pkg
+    spec = importlib.util.spec_from_file_location("jhpkg.io", sys.argv[1])
     io = importlib.util.module_from_spec(spec)
+    sys.modules["jhpkg.io"] = io
     spec.loader.exec_module(io)
 """)
 
@@ -312,8 +317,10 @@ def test_read_only_directory_unprivileged(tmp_path):
     base = Path(tempfile.mkdtemp(prefix="jaxhoist-io-"))
     try:
         os.chmod(base, 0o755)
-        shutil.copy(IO_FILE, base / "jhio.py")
-        os.chmod(base / "jhio.py", 0o644)
+        shutil.copy(IO_FILE, base / "io.py")
+        shutil.copy(IO_FILE.with_name("outputs.py"), base / "outputs.py")
+        for name in ("io.py", "outputs.py"):
+            os.chmod(base / name, 0o644)
         (base / "ro").mkdir(mode=0o555)
         (base / "rw").mkdir()
         (base / "secret.npz").write_bytes(GOOD)
@@ -338,7 +345,7 @@ def test_read_only_directory_unprivileged(tmp_path):
             except PermissionError as e:
                 out.append(str(e))
             print(json.dumps([os.geteuid()] + out))
-        """, python=pythons[0], io_file=base / "jhio.py", **drop)
+        """, python=pythons[0], io_file=base / "io.py", **drop)
         stdout, stderr = p.communicate(timeout=60)
         assert p.returncode == 0, stderr
         uid, ro, rw, secret = json.loads(stdout)

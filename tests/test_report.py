@@ -147,3 +147,31 @@ def test_page_renders_headless(built, tmp_path):
     assert img.shape[:2] == (3000, 1200) and shot.stat().st_size > 50_000
     assert float(img[..., :3].std()) > 0.05  # not a blank page
     assert time.perf_counter() - t0 < 120
+
+
+@pytest.mark.slow
+def test_report_cli_writes_the_page_and_compares(tmp_path):
+    import json
+
+    from jaxhoist.cli import main
+
+    case = tmp_path / "short.toml"
+    case.write_text("[solver]\nt_end = 6.0\nn_elements = 3\ndt = 0.002\nrecord_every = 5\n")
+    other = tmp_path / "other.toml"
+    other.write_text("[deviation]\nxi = [0.0, 0.0005]\n[solver]\nt_end = 6.0\nn_elements = 3\ndt = 0.002\n"
+                     "record_every = 5\n")
+    out = tmp_path / "rep"
+    assert main(["report", "--config", str(case), "--compare", str(other), "--out", str(out), "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert {"case", "metrics", "rules"} <= set(summary) and "compare" in summary
+    # The halved radius error halves the quasi-static tension deviation (tight ropes, linear model).
+    a = summary["metrics"]["tension_deviation_max"]
+    b = summary["compare"]["metrics"]["tension_deviation_max"]
+    assert 0.3 < b / a < 0.7, (a, b)
+    for rule in summary["rules"]:
+        assert {"name", "passed", "value", "limit", "margin", "time"} <= set(rule)
+    html = (out / "index.html").read_text()
+    assert 'src="http' not in html and 'href="http' not in html and html.count("<img") >= 4
+    assert (out / "timeseries.csv").read_text().startswith("t_s,")
+    # Nothing is overwritten without --overwrite; the outputs are validated before simulating.
+    assert main(["report", "--config", str(case), "--out", str(out), "--quiet"]) == 2

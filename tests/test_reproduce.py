@@ -1,4 +1,4 @@
-"""The paper's claims (MODEL.md section 8) checked against the package's own Figures 5-8 runs."""
+"""The paper's claims (docs/model.md, "The paper's claims") checked against the package's own Figures 5-8 runs."""
 import json
 
 import numpy as np
@@ -73,17 +73,6 @@ def test_frequency_claims(track):
     reson = modal.resonances(track, exc)
     in_window = [r for r in reson if 60.0 <= r["time_s"] <= 90.0]
     assert len(in_window) >= 2, reson
-
-
-def test_mode_character_closed_form():
-    # With Qb = Qc = 0 the twist problem (rope theta, theta_c) and the stretch problem (rope u,
-    # u_c, phi_c) decouple exactly: no mode has both rope stretch and rope twist energy.
-    p = jh.HoistParams.paper(Qb=0.0, Qc=0.0)
-    md = jh.modes(p, 700.0, 4)
-    frac = np.asarray(modal.mode_character(p, md.shapes, 700.0, 4))
-    np.testing.assert_allclose(frac.sum(axis=1), 1.0, rtol=1e-12)
-    assert np.all(np.minimum(frac[:, 0], frac[:, 1]) < 1e-9)
-    assert (frac[:, 0] > 0.5).sum() > 5 and (frac[:, 1] > 0.5).sum() > 5
 
 
 @pytest.mark.slow

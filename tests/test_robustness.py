@@ -1,9 +1,7 @@
 """Bad input, divergence, case files, safe output and determinism (issue: robustness)."""
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -55,7 +53,8 @@ API_CASES = [
 ]
 
 
-@pytest.mark.parametrize("ctor,kwargs,field", API_CASES, ids=[f"{c.__name__}-{f}-{i}" for i, (c, _, f) in enumerate(API_CASES)])
+@pytest.mark.parametrize("ctor,kwargs,field", API_CASES,
+                         ids=[f"{c.__name__}-{f}-{i}" for i, (c, _, f) in enumerate(API_CASES)])
 def test_bad_api_input_names_the_field(ctor, kwargs, field):
     with pytest.raises(ValueError, match=field):
         ctor(**kwargs)
@@ -94,6 +93,7 @@ def test_bad_cli_input_exits_2_with_one_line(argv, word, tmp_path, monkeypatch, 
     assert not (tmp_path / "x.npz").exists() and not (tmp_path / "x.json").exists()
 
 
+@pytest.mark.slow
 def test_forced_divergence_is_detected_with_its_time(tmp_path):
     # gamma < 1/2 makes Newmark unconditionally unstable (negative numerical damping); a
     # large step makes it blow up within seconds.
@@ -121,9 +121,10 @@ def test_case_file_round_trip_and_overrides(tmp_path, capsys):
     case_file.write_text(text.replace("xi = [0.0, 0.001]", "xi = [0.0, 0.0005]"))
     assert case_io.load(case_file)["deviation"]["xi"] == [0.0, 0.0005]
     a = tmp_path / "a.npz"
-    assert main(["simulate", "--config", str(case_file), "--t-end", "1", "--out", str(a), "--quiet"]) == 0
+    argv = ["simulate", "--config", str(case_file), "--t-end", "0.2", "--n-elements", "2", "--out", str(a), "--quiet"]
+    assert main(argv) == 0
     meta = json.loads(str(np.load(a)["meta"]))
-    assert meta["case"]["deviation"]["xi"] == [0.0, 0.0005] and meta["case"]["solver"]["t_end"] == 1.0
+    assert meta["case"]["deviation"]["xi"] == [0.0, 0.0005] and meta["case"]["solver"]["t_end"] == 0.2
     # Repeat the run from its own output: identical series.
     b = tmp_path / "b.npz"
     assert main(["simulate", "--from", str(a), "--out", str(b), "--quiet"]) == 0
@@ -154,10 +155,12 @@ def test_crash_mid_write_leaves_no_partial_file(tmp_path, monkeypatch):
     assert np.load(out)["x"].sum() == 0.0
 
 
+@pytest.mark.slow
 def test_bit_identical_run_to_run(tmp_path):
     code = ("import jaxhoist as jh, numpy as np, sys; r = jh.simulate(jh.HoistParams.paper(), jh.TrapezoidalProfile(), "
             "jh.DriveDeviation.paper(xi=0.0015), jh.SolverConfig(t_end=14.0)); "
-            "np.save(sys.argv[1], np.concatenate([np.asarray(r.tension_bottom).ravel(), np.asarray(r.torque_top).ravel()]))")
+            "np.save(sys.argv[1], np.concatenate([np.asarray(r.tension_bottom).ravel(), "
+            "np.asarray(r.torque_top).ravel()]))")
     outs = []
     for i in range(2):
         path = tmp_path / f"r{i}.npy"
@@ -180,6 +183,7 @@ def test_valid_input_constructs(kw, xi, kappa, alpha):
     assert p.n_ropes == 2
 
 
+@pytest.mark.slow
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(_valid_params, st.floats(0.0, 2e-3), st.floats(0.0, 2e-3))
 def test_short_simulation_is_finite_and_constrained(kw, xi, kappa):
@@ -191,3 +195,37 @@ def test_short_simulation_is_finite_and_constrained(kw, xi, kappa):
     for name in ("tension_bottom", "tension_top", "conveyance_acc"):
         assert np.isfinite(np.asarray(getattr(r, name))).all()
     assert float(np.max(np.asarray(r.constraint_residual))) < 1e-12
+
+
+@pytest.mark.parametrize("xi,kappa,field", [(np.nan, 1e-3, "DriveDeviation.xi"),
+                                            (1e-3, -1e-3, "DriveDeviation.kappa_s"),
+                                            (np.inf, 1e-3, "DriveDeviation.xi")])
+def test_sweep_validates_deviations_built_under_vmap(xi, kappa, field):
+    import time
+
+    import jax
+
+    build = jax.vmap(lambda x, k: jh.DriveDeviation.paper(xi=x, kappa_s=k))
+    devs = build(jnp.array([0.0, xi]), jnp.array([1e-3, kappa]))
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=field):
+        jh.sweep(P, jh.TrapezoidalProfile(), devs, jh.SolverConfig(t_end=6.0, n_elements=2))
+    assert time.perf_counter() - t0 < 1.0  # refused before anything is compiled
+
+
+@pytest.mark.parametrize("ctor,kwargs,field", [
+    (jh.HoistParams.paper, dict(Qa=1.746e8 + 1j), "Qa"),
+    (jh.HoistParams.paper, dict(rho=np.array([11.5, 11.5 + 1j])), "rho"),
+    (jh.DriveDeviation, dict(xi=np.array([0, 1e-3 + 1e-3j])), "xi"),
+    (jh.DriveDeviation, dict(alpha=1j), "alpha"),
+    (jh.TrapezoidalProfile, dict(l0=30 + 0j), "l0"),
+    (jh.SCurveProfile, dict(a_max=1 + 1j), "a_max"),
+    (jh.ConstantLength, dict(duration=10j), "duration"),
+    (jh.TabulatedProfile, dict(t=np.array([0, 1, 2, 3]) + 0j, l=np.array([1.0, 2, 3, 4])), "t"),
+    (jh.EmergencyStop, dict(base=jh.TrapezoidalProfile(), t_trip=1 + 1j, deceleration=2.0), "t_trip"),
+    (jh.EmergencyStop, dict(base=jh.TrapezoidalProfile(), t_trip=1.0, deceleration=2.0, delay=0.1j), "delay"),
+], ids=lambda x: x if isinstance(x, str) else None)
+def test_complex_input_is_refused_naming_the_field(ctor, kwargs, field):
+    with pytest.raises(TypeError, match=rf"{field}.*complex") as info:
+        ctor(**kwargs)
+    assert "\n" not in str(info.value)

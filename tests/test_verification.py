@@ -10,8 +10,7 @@ import pytest
 import jaxhoist as jh
 from jaxhoist import verification as vf
 
-P = jh.HoistParams.paper()
-QB = float(np.asarray(P.Qb)[0])
+QB = float(np.asarray(jh.HoistParams.paper().Qb)[0])
 # Undamped, symmetric coupling (Qb = Qc): at v = 0 the paper's matrices equal the consistent ones.
 P_PLAIN = jh.HoistParams.paper(zeta_u=0.0, zeta_th=0.0, Qc=QB)
 
@@ -27,19 +26,19 @@ def _time_study(params, formulation, v0):
 
 
 @pytest.mark.parametrize("v0", [0.0, 16.0])
-def test_consistent_converges_at_second_order_in_dt(v0):
+def test_consistent_converges_at_second_order_in_dt(paper_params, v0):
     # Quadratic-in-x fields are exact in the element space: only Newmark's O(dt^2) error is left.
-    errors = _time_study(P, "consistent", v0)
+    errors = _time_study(paper_params, "consistent", v0)
     assert np.all((_orders(errors) > 1.9) & (_orders(errors) < 2.1)), errors
     assert errors[-1] < 5e-5
 
 
 @pytest.mark.parametrize("v0", [0.0, 16.0])
-def test_consistent_converges_in_n(v0):
+def test_consistent_converges_in_n(paper_params, v0):
     # Nodal values of quadratic Lagrange elements: O(h^4) (superconvergence), dt small enough
     # (2e-5 s: Newmark's error ~1e-7) not to pollute n = 8.
     sol = vf.wave(v0=v0, a0=1.0 if v0 else 0.0)
-    errors = [float(vf.manufactured_error(P, sol, "consistent", n, 2e-5, 0.02).max) for n in (2, 4, 8)]
+    errors = [float(vf.manufactured_error(paper_params, sol, "consistent", n, 2e-5, 0.02).max) for n in (2, 4, 8)]
     assert np.all(_orders(errors) > 3.5), errors
     assert errors[-1] < 3e-4
 
@@ -56,10 +55,10 @@ def test_paper_formulation_passes_v0_and_fails_moving_domain():
     assert moving[-1] > 300 * _time_study(P_PLAIN, "consistent", 16.0)[-1]
 
 
-def test_paper_damping_fails_even_at_rest():
+def test_paper_damping_fails_even_at_rest(paper_params):
     # zeta Qa A2^T is a dashpot zeta Qa / 2 at the lower end, not Kelvin-Voigt damping: with the
-    # paper's zeta the manufactured error is O(1) at v = 0 (MODEL.md section 3, [erratum]).
-    errors = _time_study(P, "paper", 0.0)
+    # paper's zeta the manufactured error is O(1) at v = 0 (docs/model.md, errata).
+    errors = _time_study(paper_params, "paper", 0.0)
     assert min(errors) > 0.1, errors
 
 
@@ -92,13 +91,13 @@ def test_energy_decay_equals_dissipation(formulation):
     assert np.abs(balance).max() < 1e-10 * D.sum()
 
 
-def test_kelvin_voigt_damping_is_stiffness_proportional():
+def test_kelvin_voigt_damping_is_stiffness_proportional(paper_params):
     # At v = 0 the consistent rope damping is zeta x the elastic stiffness (zeta_u = zeta_th):
     # every rope mode gets the Kelvin-Voigt ratio zeta w / 2. The paper's is not.
     from jaxhoist.assembly import assemble
 
     for formulation, proportional in (("consistent", True), ("paper", False)):
-        s = assemble(P, 500.0, 0.0, 0.0, 5, formulation=formulation)
+        s = assemble(paper_params, 500.0, 0.0, 0.0, 5, formulation=formulation)
         C, K = np.asarray(s.C.ropes), np.asarray(s.K.ropes)
         err = np.abs(C - 1.3e-4 * K).max() / np.abs(1.3e-4 * K).max()
         assert (err < 1e-13) == proportional, (formulation, err)

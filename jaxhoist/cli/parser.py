@@ -2,18 +2,34 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 import numpy as np
 
+from .. import limits
 from ..elements import FORMULATIONS
+from ..motion import DIRECTIONS
 
 RESULT_KEYS = ("t", "length", "tension_bottom", "tension_top", "torque_top", "torque_bottom",
-               "conveyance_disp", "conveyance_acc", "slack", "deviation")
+               "conveyance_disp", "conveyance_acc", "slack", "deviation", "mask", "constraint_residual", "valid")
+#: Output formats of ``jaxhoist simulate``.
+FORMATS = ("npz", "csv", "netcdf")
+
+#: Field -> option, so that errors about a field name the option that sets it.
+LABELS = {"n_elements": "--n-elements", "dt": "--dt", "t_end": "--t-end", "record_every": "--record-dt",
+          "l0": "--l0", "l_max": "--l-max", "v_max": "--v-max", "a_max": "--a-max", "j_max": "--j-max",
+          "t_trip": "--trip-time", "deceleration": "--brake-deceleration", "delay": "--brake-delay",
+          "designs": "the grids"}
+
+EXIT_CODES = ("exit codes: 0 success; 2 a usage, input or file error (one line on stderr naming the option, field or "
+              "path; nothing written); 3 a diverged simulation")
 
 
 class UsageError(Exception):
     """A command-line usage error (exit code 2, one line)."""
+
+
+class DivergedDesigns(FloatingPointError):
+    """Some designs of a sweep diverged; the output was written with their status (exit code 3)."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -23,46 +39,92 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def float_list(text):
+def float_list(text: str) -> list[float]:
+    """Comma-separated numbers (at most ``limits.MAX_DESIGNS``)."""
+    items = [x for x in text.split(",") if x.strip()]
+    if len(items) > limits.MAX_DESIGNS:
+        raise argparse.ArgumentTypeError(f"{len(items)} values exceed the limit of {limits.MAX_DESIGNS:,}")
     try:
-        return [float(x) for x in text.split(",") if x.strip()]
+        return [float(x) for x in items]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
-def grid(text):
-    """start:stop:count -> numpy grid (count >= 1); a single number is a one-point grid."""
+def grid(text: str) -> np.ndarray:
+    """``start:stop:count`` -> NumPy grid (1 <= count <= ``limits.MAX_DESIGNS``, finite ends); a number is one point.
+
+    The count is checked before anything is allocated.
+    """
     parts = text.split(":")
     try:
-        if len(parts) == 1:
-            return np.array([float(parts[0])])
-        if len(parts) == 3:
-            a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
-            if n >= 1:
-                return np.linspace(a, b, n)
+        values = [float(parts[0])] if len(parts) == 1 else [float(parts[0]), float(parts[1])]
+        n = 1 if len(parts) == 1 else int(parts[2]) if len(parts) == 3 else 0
     except ValueError:
-        pass
-    raise argparse.ArgumentTypeError(f"expected start:stop:count (count >= 1 integer) or a number, got {text!r}")
+        n, values = 0, []
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected start:stop:count (count >= 1 integer) or a number, got {text!r}")
+    if n > limits.MAX_DESIGNS:
+        raise argparse.ArgumentTypeError(f"count {n:,} in {text!r} exceeds the limit of {limits.MAX_DESIGNS:,} "
+                                         "designs (jaxhoist.limits)")
+    if not all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f"start and stop of {text!r} must be finite numbers")
+    return np.linspace(values[0], values[-1], n)
+
+
+def add_case_options(s: argparse.ArgumentParser, from_run: bool = False) -> None:
+    """``--config`` (and ``--from``): the case a command starts from."""
+    s.add_argument("--config", default=None, help="case file (TOML, see 'jaxhoist config --paper'); options given "
+                   "on the command line override it")
+    if from_run:
+        s.add_argument("--from", dest="from_run", default=None, help="repeat the run recorded in an output .npz")
+
+
+def add_profile_options(s: argparse.ArgumentParser) -> None:
+    """The motion profile options (see :func:`jaxhoist.cli.cases.profile_from_args`)."""
+    g = s.add_argument_group("motion profile (default: the paper's trapezoidal descent, or the case file's)")
+    g.add_argument("--l0", type=float, default=None,
+                   help="shallow rope length [m] (default 30); with --profile-csv: the length at t = 0 of a t,v file")
+    g.add_argument("--l-max", type=float, default=None, help="deep rope length [m] (default 1566)")
+    g.add_argument("--v-max", type=float, default=None, help="cruise speed [m/s] (default 16)")
+    g.add_argument("--a-max", type=float, default=None, help="acceleration [m/s^2] (default 1)")
+    g.add_argument("--direction", choices=DIRECTIONS, default=None,
+                   help="lower (l0 -> l-max, the default) or hoist (l-max -> l0)")
+    g.add_argument("--j-max", type=float, default=None,
+                   help="jerk limit [m/s^3]: switches the trapezoidal profile to the jerk-limited s-curve")
+    g.add_argument("--profile-csv", default=None, metavar="FILE",
+                   help="a logged trip: CSV with the header t,l (time [s], length [m]) or t,v (speed [m/s], "
+                        "with --l0), interpolated by a cubic spline")
+    g.add_argument("--trip-time", type=float, default=None,
+                   help="emergency stop: trip time [s]; with --brake-deceleration it wraps the profile in an "
+                        "emergency stop")
+    g.add_argument("--brake-deceleration", type=float, default=None,
+                   help="emergency stop: braking deceleration [m/s^2], > 0")
+    g.add_argument("--brake-delay", type=float, default=None, help="emergency stop: brake dead time [s] (default 0)")
+
+
+def add_output_options(s: argparse.ArgumentParser, what: str, required: bool = True, plot: bool = False) -> None:
+    """``--out`` (``--plot``), ``--overwrite`` and ``--quiet``."""
+    s.add_argument("--out", required=required, default=None, help=what)
+    if plot:
+        s.add_argument("--plot", default=None, help="also write a figure (format from the suffix: .png, .pdf, .svg)")
+    s.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    s.add_argument("--quiet", action="store_true", help="no progress line")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog="jaxhoist", description="Simulate parallel multi-rope hoists (Cao et al. 2017).")
+    """The ``jaxhoist`` parser with its six subcommands."""
+    p = Parser(prog="jaxhoist", description="Simulate parallel multi-rope hoists (Cao et al. 2017).", epilog=EXIT_CODES)
     sub = p.add_subparsers(dest="command", parser_class=Parser)
     sub.required = True
 
-    s = sub.add_parser("simulate", help="simulate one descent and write an .npz")
-    s.add_argument("--config", default=None, help="case file (TOML, see 'jaxhoist config --paper')")
-    s.add_argument("--from", dest="from_run", default=None, help="repeat the run recorded in an output .npz")
+    s = sub.add_parser("simulate", help="simulate one trip and write an .npz", epilog=EXIT_CODES)
+    add_case_options(s, from_run=True)
     s.add_argument("--xi", type=float, default=None, help="radius-error coefficient of rope 2 [-] (paper: 0.001)")
     s.add_argument("--kappa-s", type=float, default=None, help="out-of-roundness kappa_s [-] (paper: 0.001)")
     s.add_argument("--n-elements", type=int, default=None, help="elements per rope (default 5)")
     s.add_argument("--dt", type=float, default=None, help="time step [s] (default 1e-3)")
-    s.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: whole descent)")
+    s.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: the whole profile)")
     s.add_argument("--record-dt", type=float, default=None, help="recording interval [s] (default 0.01)")
-    s.add_argument("--v-max", type=float, default=None, help="cruise speed [m/s] (default 16)")
-    s.add_argument("--a-max", type=float, default=None, help="acceleration [m/s^2] (default 1)")
-    s.add_argument("--l0", type=float, default=None, help="initial rope length [m] (default 30)")
-    s.add_argument("--l-max", type=float, default=None, help="final rope length [m] (default 1566)")
     s.add_argument("--slack", choices=("hard", "smooth", "off"), default=None, help="slack model (default hard)")
     s.add_argument("--formulation", choices=FORMULATIONS, default=None,
                    help="element matrices: the paper's Appendix or the consistent weak form (default paper)")
@@ -75,65 +137,87 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--timing", action="store_true",
                    help="print where the time per step goes (assembly, KKT solve, step, recording) and the run's "
                         "compile time and steps/s; --out is then optional")
-    s.add_argument("--out", default=None, help="output .npz file (required unless --timing)")
-    s.add_argument("--overwrite", action="store_true", help="replace an existing output file")
-    s.add_argument("--quiet", action="store_true", help="no progress line")
+    add_profile_options(s)
+    s.add_argument("--format", choices=FORMATS, default="npz",
+                   help="npz (every field and the case as meta, default), csv (one row per sample, units in the "
+                        "header) or netcdf (labelled dims time and rope, units and the case as attributes; needs "
+                        "the xarray extra)")
+    add_output_options(s, "output file (required unless --timing)", required=False)
 
     cf = sub.add_parser("config", help="print a case file template")
-    cf.add_argument("--paper", action="store_true", required=True, help="the paper's case (Table 1, xi = 0.001)")
+    cf.add_argument("--paper", action="store_true", required=True,
+                    help="the paper's case (Table 1, xi = 0.001), with the other profiles as commented examples")
 
-    r = sub.add_parser("reproduce", help="the paper's Figures 4-8, cases.npz and summary.json")
-    r.add_argument("--out", default="figures", help="output directory (default figures/)")
+    r = sub.add_parser("reproduce", help="the paper's Figures 4-8, cases.npz and summary.json", epilog=EXIT_CODES)
     r.add_argument("--n-elements", type=int, default=5, help="elements per rope (default 5)")
     r.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1e-3)")
     r.add_argument("--formulation", choices=FORMULATIONS, default="paper",
                    help="element matrices: the paper's Appendix or the consistent weak form (default paper)")
-    r.add_argument("--overwrite", action="store_true", help="replace existing output files")
-    r.add_argument("--quiet", action="store_true", help="no progress line")
+    add_output_options(r, "output directory (default figures/)", required=False)
+    r.set_defaults(out="figures")
 
-    w = sub.add_parser("sweep", help="batch sweep over drum deviations, metrics per point")
+    w = sub.add_parser("sweep", help="batch sweep over drum deviations, metrics per point",
+                       epilog="A diverged design does not stop the sweep: its status is 1 in the output (0: valid) and "
+                              "the command exits 3 after writing. " + EXIT_CODES)
+    add_case_options(w)
     w.add_argument("--xi", type=grid, default=None, help="radius-error grid start:stop:count (rope 2)")
     w.add_argument("--kappa-s", type=grid, default=None, help="out-of-roundness grid start:stop:count")
-    w.add_argument("--n-elements", type=int, default=5, help="elements per rope (default 5)")
-    w.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1e-3)")
-    w.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: whole descent)")
-    w.add_argument("--slack", choices=("hard", "smooth", "off"), default="hard", help="slack model (default hard)")
+    w.add_argument("--n-elements", type=int, default=None, help="elements per rope (default 5)")
+    w.add_argument("--dt", type=float, default=None, help="time step [s] (default 1e-3)")
+    w.add_argument("--t-end", type=float, default=None, help="simulated time [s], > 5 s (default: the whole profile)")
+    w.add_argument("--slack", choices=("hard", "smooth", "off"), default=None, help="slack model (default hard)")
     w.add_argument("--chunk-size", type=int, default=32, help="designs per compiled batch (default 32)")
-    w.add_argument("--out", required=True, help="output .npz file")
-    w.add_argument("--plot", default=None, help="also plot each metric against the swept parameter (PNG)")
-    w.add_argument("--overwrite", action="store_true", help="replace existing output files")
-    w.add_argument("--quiet", action="store_true", help="no progress line")
+    add_profile_options(w)
+    add_output_options(w, "output .npz file (metrics and the status of each design)", plot=True)
 
-    tl = sub.add_parser("tolerance", help="drum tolerance design for a tension-imbalance limit")
+    tl = sub.add_parser("tolerance", help="drum tolerance design for a tension-imbalance limit", epilog=EXIT_CODES)
+    add_case_options(tl)
     tl.add_argument("--limit", type=float, default=0.10, help="allowed peak imbalance (default 0.10 = 10%%)")
     tl.add_argument("--samples", type=int, default=64, help="drum samples in the design (default 64)")
     tl.add_argument("--verify", type=int, default=16, help="fresh drums re-simulated to verify (default 16)")
     tl.add_argument("--c-xi", type=float, default=1.0, help="cost weight of the radius tolerance (default 1)")
     tl.add_argument("--c-kappa", type=float, default=1.0, help="cost weight of the roundness tolerance (default 1)")
-    tl.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: whole descent)")
-    tl.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1e-3)")
-    tl.add_argument("--out", required=True, help="output .json file")
-    tl.add_argument("--plot", default=None, help="also plot the design (PNG)")
-    tl.add_argument("--overwrite", action="store_true", help="replace existing output files")
-    tl.add_argument("--quiet", action="store_true", help="no progress line")
+    tl.add_argument("--t-end", type=float, default=None, help="simulated time [s], > 5 s (default: the whole profile)")
+    tl.add_argument("--dt", type=float, default=None, help="time step [s] (default 1e-3)")
+    add_profile_options(tl)
+    add_output_options(tl, "output .json file", plot=True)
 
-    f = sub.add_parser("frequencies", help="natural frequencies of the frozen system")
-    f.add_argument("--lengths", type=float_list, default=[30.0, 500.0, 1566.0], help="rope lengths [m], comma-separated")
-    f.add_argument("--n-elements", type=int, default=5, help="elements per rope (default 5)")
+    f = sub.add_parser("frequencies", help="natural frequencies of the frozen system", epilog=EXIT_CODES)
+    add_case_options(f)
+    f.add_argument("--lengths", type=float_list, default=None,
+                   help="rope lengths [m], comma-separated (default 30,500,1566)")
+    f.add_argument("--along", action="store_true",
+                   help="instead: the frequencies along the travel of the profile (any kind; the profile options "
+                        "and --config apply), at --points times; writes t, length, freq_hz and kind")
+    f.add_argument("--points", type=int, default=101, help="with --along: times from 0 to the end (default 101)")
+    f.add_argument("--n-elements", type=int, default=None, help="elements per rope (default 5)")
     f.add_argument("--count", type=int, default=8, help="lowest frequencies to keep (default 8)")
-    f.add_argument("--out", required=True, help="output .npz file")
-    f.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    add_profile_options(f)
+    add_output_options(f, "output .npz file")
+    from .reporting import add_report_parser  # here: reporting imports this module
+
+    add_report_parser(sub)
     return p
 
 
-
-
 def record_every(record_dt: float, dt: float) -> int:
-    """Steps per recorded sample for a recording interval ``record_dt`` [s] and step ``dt`` [s]."""
+    """Steps per recorded sample.
+
+    Args:
+        record_dt: recording interval [s] (``--record-dt``).
+        dt: time step [s].
+
+    Returns:
+        ``record_dt / dt`` as an integer in ``[1, limits.MAX_STEPS]``.
+
+    Raises:
+        ValueError: not a positive whole multiple (NaN and infinity included), naming ``--record-dt``.
+    """
     ratio = record_dt / dt
-    if not (record_dt > 0 and dt > 0 and ratio < 1e15):  # also catches NaN and inf
-        raise ValueError(f"--record-dt = {record_dt:g} s must be a positive whole multiple of --dt = {dt:g} s")
-    n = int(round(ratio))
+    if not (record_dt > 0 and dt > 0 and ratio <= limits.MAX_STEPS):  # also catches NaN and inf
+        raise ValueError(f"--record-dt = {record_dt:g} s must be a positive whole multiple of --dt = {dt:g} s, "
+                         f"at most {limits.MAX_STEPS:,} steps")
+    n = round(ratio)
     if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
         raise ValueError(f"--record-dt = {record_dt:g} s must be a positive whole multiple of --dt = {dt:g} s")
     return n

@@ -6,20 +6,18 @@ import pytest
 
 import jaxhoist as jh
 
-P = jh.HoistParams.paper()
-PROFILE = jh.TrapezoidalProfile()
 
 
-def test_static_equilibrium_stays_at_rest():
+def test_static_equilibrium_stays_at_rest(paper_params):
     # Frozen length, no deviation, static start: nothing may move (A = 0 to round-off).
-    res = jh.simulate(P, jh.ConstantLength(500.0, duration=2.0), jh.DriveDeviation(),
+    res = jh.simulate(paper_params, jh.ConstantLength(500.0, duration=2.0), jh.DriveDeviation(),
                       jh.SolverConfig(dt=1e-3, record_every=10))
     # Round-off of the 55x55 LU (condition ~1e7) accumulates over 2000 steps: allow 1e-8.
     for name in ("tension_bottom", "tension_top", "conveyance_disp"):
         x = np.asarray(getattr(res, name))
         np.testing.assert_allclose(x, np.broadcast_to(x[0], x.shape), rtol=1e-8, atol=1e-12, err_msg=name)
     assert np.abs(np.asarray(res.conveyance_acc)).max() < 1e-7
-    # The static bottom tension is m_c g / k plus the small eq. (6) offset Qb phi (MODEL.md s. 8).
+    # The static bottom tension is m_c g / k plus the small eq. (6) offset Qb phi (docs/model.md, "Outputs").
     T = np.asarray(res.tension_bottom[0])
     assert np.all(np.abs(T - 20e3 * 9.81 / 2) < 500.0)
     # Top tension of the static state: weight of the rope below plus the conveyance share (eq. 4),
@@ -27,9 +25,9 @@ def test_static_equilibrium_stays_at_rest():
     np.testing.assert_allclose(np.asarray(res.tension_top[0]), 11.5 * 9.81 * 500 + 98100.0, rtol=5e-3)
 
 
-def test_symmetric_ropes_respond_identically():
+def test_symmetric_ropes_respond_identically(paper_params, paper_profile):
     dev = jh.DriveDeviation(kappa_s=1e-3, lobes=1.0, alpha=0.3, xi=5e-4)  # same on both drums
-    res = jh.simulate(P, PROFILE, dev, jh.SolverConfig(t_end=5.0))
+    res = jh.simulate(paper_params, paper_profile, dev, jh.SolverConfig(t_end=5.0))
     T = np.asarray(res.tension_bottom)
     np.testing.assert_allclose(T[:, 0], T[:, 1], rtol=1e-12)
     np.testing.assert_allclose(np.asarray(res.torque_top[:, 0]), np.asarray(res.torque_top[:, 1]), rtol=1e-9)
@@ -37,13 +35,13 @@ def test_symmetric_ropes_respond_identically():
     assert np.ptp(T[:, 0]) > 1e3  # the response is not trivial
 
 
-def test_constraints_hold_at_every_step_on_tight_ropes():
-    res = jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=5e-4), jh.SolverConfig(t_end=20.0, record_every=1))
+def test_constraints_hold_at_every_step_on_tight_ropes(paper_params, paper_profile):
+    res = jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=5e-4), jh.SolverConfig(t_end=20.0, record_every=1))
     assert not np.asarray(res.slack).any()
     assert np.asarray(res.constraint_residual).max() < 1e-12  # metres / radians
 
 
-def test_time_step_convergence_paper_case():
+def test_time_step_convergence_paper_case(paper_params, paper_profile):
     """xi = 0.001, first 20 s, dt = 2, 1, 0.5 ms.
 
     The conveyance rotation phi_c converges at the second order of average-acceleration
@@ -53,7 +51,7 @@ def test_time_step_convergence_paper_case():
     """
     out = {}
     for dt in (2e-3, 1e-3, 5e-4):
-        out[dt] = jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=1e-3),
+        out[dt] = jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=1e-3),
                               jh.SolverConfig(dt=dt, t_end=20.0, record_every=int(round(0.01 / dt))))
     a, b, c = (out[k] for k in (2e-3, 1e-3, 5e-4))
     phi = lambda r: np.asarray(r.conveyance_disp)[:, 2]
@@ -66,13 +64,13 @@ def test_time_step_convergence_paper_case():
     assert inst < 0.003 * 98.1e3, inst
 
 
-def test_gradient_wrt_xi_matches_finite_differences():
+def test_gradient_wrt_xi_matches_finite_differences(paper_params, paper_profile):
     cfg = jh.SolverConfig(t_end=2.0, record_every=10)
 
     def metric(xi):
         dev = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0,
                                 xi=jnp.stack([jnp.zeros_like(xi), xi]))
-        res = jh.simulate(P, PROFILE, dev, cfg)
+        res = jh.simulate(paper_params, paper_profile, dev, cfg)
         return jnp.mean(res.tension_bottom[:, 1] - res.tension_bottom[:, 0])
 
     xi0, h = 5e-4, 1e-6
@@ -82,45 +80,98 @@ def test_gradient_wrt_xi_matches_finite_differences():
     assert fd < 0  # more rope paid out on drum 2 -> rope 2 carries less
 
 
-def test_jit_and_vmap_over_deviation():
+def test_jit_and_vmap_over_deviation(paper_params, paper_profile):
     cfg = jh.SolverConfig(t_end=1.0, record_every=50)
     xs = jnp.array([0.0, 1e-3])
-    run = jax.jit(jax.vmap(lambda x: jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=x), cfg).tension_bottom))
+    run = jax.jit(jax.vmap(lambda x: jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=x), cfg).tension_bottom))
     batched = np.asarray(run(xs))
-    single = np.asarray(jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=1e-3), cfg).tension_bottom)
+    single = np.asarray(jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=1e-3), cfg).tension_bottom)
     np.testing.assert_allclose(batched[1], single, rtol=1e-12)
 
 
-def test_zero_start_option_and_profile_hold():
+def test_zero_start_option_and_profile_hold(paper_params, paper_profile):
     cfg = jh.SolverConfig(t_end=1.0, initial="zero")
-    res = jh.simulate(P, PROFILE, jh.DriveDeviation(), cfg)
+    res = jh.simulate(paper_params, paper_profile, jh.DriveDeviation(), cfg)
     np.testing.assert_allclose(np.asarray(res.conveyance_disp[0]), 0.0, atol=1e-15)
     # Past the end of the profile the length holds at l_max.
-    l, v, a = PROFILE.kinematics(jnp.array([112.0, 130.0]))
+    l, v, a = paper_profile.kinematics(jnp.array([112.0, 130.0]))
     np.testing.assert_allclose(np.asarray(l), 1566.0, rtol=1e-14)
     assert float(jnp.abs(v).max()) == 0.0 and float(jnp.abs(a).max()) == 0.0
 
 
-def test_non_finite_run_raises_with_time():
-    bad = P.replace(Qa=1e3, Qd=1.0, Qb=0.0, Qc=0.0)  # absurdly soft rope: huge stretch, still finite
-    res = jh.simulate(bad, jh.ConstantLength(100.0, 0.1), jh.DriveDeviation(), jh.SolverConfig(dt=1e-3))
-    assert np.isfinite(np.asarray(res.tension_bottom)).all()
+def test_non_finite_run_raises_with_time(paper_params):
+    # A run that really goes non-finite: a NaN drum deviation enters at t = 0 through e(t).
+    dev = jh.DriveDeviation.paper(xi=1e-3)
+    object.__setattr__(dev, "alpha", jnp.array([0.0, jnp.nan]))  # bypass validation, as a traced input would
+    cfg = jh.SolverConfig(t_end=0.05, record_every=1)
+    with pytest.raises(FloatingPointError, match=r"diverged at t = 0 s"):
+        jh.simulate(paper_params, jh.ConstantLength(100.0, 0.1), dev, cfg)
+    # Under jit it cannot raise: the status says it, and the first bad time.
+    res = jax.jit(lambda d: jh.simulate(paper_params, jh.ConstantLength(100.0, 0.1), d, cfg))(dev)
+    assert int(res.status) == 1 and float(res.first_bad_time) == 0.0
+    # A finite run with one NaN sample: raise_if_diverged names that sample's time.
     from jaxhoist.result import raise_if_diverged
-    broken = res._replace(tension_bottom=res.tension_bottom.at[5, 0].set(jnp.nan))
-    with pytest.raises(FloatingPointError, match="t = 0.05"):
+    good = jh.simulate(paper_params, jh.ConstantLength(100.0, 0.1), jh.DriveDeviation(), cfg)
+    broken = good._replace(tension_bottom=good.tension_bottom.at[5, 0].set(jnp.nan))
+    with pytest.raises(FloatingPointError, match="t = 0.005"):
         raise_if_diverged(broken)
 
 
-def test_smooth_contact_converges_to_rigid_when_tight():
+def test_gradient_of_a_diverged_or_nan_run_is_nan(paper_params, paper_profile):
+    cfg = jh.SolverConfig(t_end=0.05, record_every=5)
+
+    def metric(xi):
+        dev = jh.DriveDeviation(kappa_s=0.0, lobes=1.0, alpha=0.0, xi=jnp.stack([0.0 * xi, xi]))
+        return jnp.mean(jh.simulate(paper_params, paper_profile, dev, cfg).tension_bottom[:, 1])
+
+    g = jax.grad(metric)
+    assert np.isfinite(float(g(5e-4)))
+    assert np.isnan(float(g(jnp.nan)))
+
+
+def test_segment_plan_is_constant_time_and_bounded():
+    import time
+
+    from jaxhoist.driver import segment_plan
+
+    for n in (1, 2, 3, 7, 97, 10007, 2**31 - 1, 10**15 + 37):  # primes included
+        seg, full, rem = segment_plan(n)
+        assert seg * full + rem == n and 0 <= rem < seg
+        assert seg == 1 or (seg - 1) ** 2 < n <= seg**2  # ceil(sqrt(n)): O(sqrt n) stored states
+    t0 = time.perf_counter()
+    segment_plan(10**18 + 9)
+    assert time.perf_counter() - t0 < 0.01  # no trial division
+
+
+def test_public_functions_have_docstrings():
+    import inspect
+
+    import jaxhoist
+
+    missing = []
+    for modname in ("driver", "stepping", "contact", "recording", "result", "solver", "batch", "kkt", "modal",
+                    "constraints", "newmark", "assembly", "elements", "params", "deviation", "motion"):
+        mod = __import__(f"jaxhoist.{modname}", fromlist=["x"])
+        for name, obj in vars(mod).items():
+            if name.startswith("_") or getattr(obj, "__module__", None) != mod.__name__:
+                continue
+            if inspect.isfunction(obj) or inspect.isclass(obj):
+                if not (obj.__doc__ or "").strip():
+                    missing.append(f"{modname}.{name}")
+    assert not missing, missing
+    assert jaxhoist.__version__ != "0+unknown"
+
+
+def test_smooth_contact_converges_to_rigid_when_tight(paper_params, paper_profile):
     # In a tight case the smooth contact is a stiff link of compliance delta / T_ref, with
     # delta proportional to the temperature: the response tends to the always-tight one
     # linearly in the temperature.
     cfg = jh.SolverConfig(t_end=3.0, record_every=20)
     dev = jh.DriveDeviation.paper(xi=5e-4)
-    off = np.asarray(jh.simulate(P, PROFILE, dev, cfg.replace(slack="off")).tension_bottom)
+    off = np.asarray(jh.simulate(paper_params, paper_profile, dev, cfg.replace(slack="off")).tension_bottom)
     errs = []
     for temp in (1e-2, 1e-3):
-        sm = jh.simulate(P, PROFILE, dev, cfg.replace(slack="smooth", temperature=temp))
+        sm = jh.simulate(paper_params, paper_profile, dev, cfg.replace(slack="smooth", temperature=temp))
         errs.append(np.abs(np.asarray(sm.tension_bottom) - off).max())
         assert np.asarray(sm.mask).min() > 0.98 and not np.asarray(sm.slack).any()
     assert 7 < errs[0] / errs[1] < 13, errs
@@ -128,23 +179,23 @@ def test_smooth_contact_converges_to_rigid_when_tight():
 
 
 @pytest.mark.slow
-def test_smooth_contact_follows_hard_switching_through_slack():
+def test_smooth_contact_follows_hard_switching_through_slack(paper_params, paper_profile):
     cfg = jh.SolverConfig(t_end=20.0)
     dev = jh.DriveDeviation.paper(xi=0.0015)
-    hard = jh.simulate(P, PROFILE, dev, cfg)
-    smooth = jh.simulate(P, PROFILE, dev, cfg.replace(slack="smooth", temperature=1e-3))
+    hard = jh.simulate(paper_params, paper_profile, dev, cfg)
+    smooth = jh.simulate(paper_params, paper_profile, dev, cfg.replace(slack="smooth", temperature=1e-3))
     f_h, f_s = np.asarray(hard.slack).mean(0), np.asarray(smooth.slack).mean(0)
     assert f_h[1] > 0.2 and abs(f_h[1] - f_s[1]) < 0.01
     T_h, T_s = np.asarray(hard.tension_bottom), np.asarray(smooth.tension_bottom)
     assert abs(T_h[:, 0].max() - T_s[:, 0].max()) < 0.01 * T_h[:, 0].max()
 
 
-def test_interval_mean_recording():
+def test_interval_mean_recording(paper_params, paper_profile):
     # record="mean": each sample after t = 0 is the mean of the record_every steps ending at it.
     cfg = jh.SolverConfig(t_end=0.2, n_elements=3, record_every=1)
     dev = jh.DriveDeviation.paper(xi=5e-4)
-    point = jh.simulate(P, PROFILE, dev, cfg)
-    mean = jh.simulate(P, PROFILE, dev, cfg.replace(record="mean", record_every=10))
+    point = jh.simulate(paper_params, paper_profile, dev, cfg)
+    mean = jh.simulate(paper_params, paper_profile, dev, cfg.replace(record="mean", record_every=10))
     assert np.asarray(mean.t).shape == (21,)
     np.testing.assert_allclose(np.asarray(mean.t), np.asarray(point.t)[::10], rtol=1e-15)
     for name in ("length", "tension_bottom", "tension_top", "torque_top", "torque_bottom", "conveyance_disp",

@@ -4,7 +4,6 @@ import pytest
 
 import jaxhoist as jh
 
-P = jh.HoistParams.paper()
 
 
 def _episodes(flags):
@@ -15,9 +14,9 @@ def _episodes(flags):
 
 
 @pytest.fixture(scope="module")
-def slack_run():
+def slack_run(paper_params):
     cfg = jh.SolverConfig(record_every=1, slack="hard")
-    return jh.simulate(P, jh.TrapezoidalProfile(), jh.DriveDeviation.paper(xi=0.0015), cfg)
+    return jh.simulate(paper_params, jh.TrapezoidalProfile(), jh.DriveDeviation.paper(xi=0.0015), cfg)
 
 
 @pytest.mark.slow
@@ -33,7 +32,7 @@ def test_rope2_goes_slack_and_retightens_without_chatter(slack_run):
     assert len(starts) < 50
     assert np.isfinite(np.asarray(r.tension_bottom)).all()
     assert np.abs(np.asarray(r.tension_bottom)).max() < 5e5  # no blow-up (N)
-    # While slack the free end reads ~0: eq. (6) leaves a few kN (MODEL.md section 8).
+    # While slack the free end reads ~0: eq. (6) leaves a few kN (docs/model.md, "Outputs").
     T2 = np.asarray(r.tension_bottom)[:, 1]
     assert np.abs(T2[slack[:, 1]]).max() < 5e3
     # Tight ropes keep their constraints exactly; rope 1 peaks above 200 kN (paper, Fig. 7).
@@ -42,8 +41,8 @@ def test_rope2_goes_slack_and_retightens_without_chatter(slack_run):
 
 
 @pytest.mark.slow
-def test_slack_off_never_slackens():
+def test_slack_off_never_slackens(paper_params):
     cfg = jh.SolverConfig(record_every=100, slack="off")
-    r = jh.simulate(P, jh.TrapezoidalProfile(), jh.DriveDeviation.paper(xi=0.0015), cfg)
+    r = jh.simulate(paper_params, jh.TrapezoidalProfile(), jh.DriveDeviation.paper(xi=0.0015), cfg)
     assert not np.asarray(r.slack).any()
     assert np.asarray(r.tension_bottom)[:, 1].min() < 0  # compression is what slack prevents

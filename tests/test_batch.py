@@ -12,20 +12,19 @@ import pytest
 
 import jaxhoist as jh
 
-P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
 CFG = jh.SolverConfig(t_end=2.0, record_every=20)
 
 
-def test_sweep_equals_single_runs_and_chunks():
+def test_sweep_equals_single_runs_and_chunks(paper_params, paper_profile):
     # 14 s: design 4 (xi = 1.5e-3) goes slack at 11.9 s and re-tightens at 12.8 s (impacts,
     # restarts) while the design it is batched with stays tight: per-design branches exercised.
     cfg = CFG.replace(t_end=14.0, record_every=10)
     xs = jnp.array([0.0, 4e-4, 8e-4, 1.2e-3, 1.5e-3])
     devs = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(xs)
-    res = jh.sweep(P, PROFILE, devs, cfg, chunk_size=2)  # 3 chunks, the last one padded
+    res = jh.sweep(paper_params, paper_profile, devs, cfg, chunk_size=2)  # 3 chunks, the last one padded
     assert res.tension_bottom.shape == (5, 1401, 2)
     for i in (0, 3, 4):
-        one = jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=float(xs[i])), cfg)
+        one = jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=float(xs[i])), cfg)
         np.testing.assert_allclose(np.asarray(res.tension_bottom[i]), np.asarray(one.tension_bottom), rtol=1e-10, atol=1e-6)
         np.testing.assert_array_equal(np.asarray(res.slack[i]), np.asarray(one.slack))
     slack = np.asarray(res.slack[:, :, 1])
@@ -33,19 +32,43 @@ def test_sweep_equals_single_runs_and_chunks():
     assert (np.diff(slack[4].astype(int)) == -1).any()  # a re-tightening
 
 
-def test_sweep_over_params_leaf():
+def test_sweep_over_params_leaf(paper_params, paper_profile):
     m = jnp.array([18e3, 22e3])
-    params = P.replace(m_c=20e3)
+    params = paper_params.replace(m_c=20e3)
     params = jax.tree_util.tree_map(lambda x: x, params)
     object.__setattr__(params, "m_c", m)  # a batched leaf, as jax.vmap would build it
-    res = jh.sweep(params, PROFILE, jh.DriveDeviation.paper(xi=5e-4), CFG)
+    res = jh.sweep(params, paper_profile, jh.DriveDeviation.paper(xi=5e-4), CFG)
     # Static bottom tension m_c g / k at t = 0 (plus the small eq. 6 offset).
     np.testing.assert_allclose(np.asarray(res.tension_bottom[:, 0, 0]), np.asarray(m) * 9.81 / 2, rtol=2e-3)
 
 
-def test_sweep_errors():
+def test_per_rope_fields_are_never_taken_as_a_batch(paper_params, paper_profile):
+    # Two designs on a two-rope hoist: lobes (1, 2) per rope, unbatched, beside xi of shape
+    # (2, 2). Rank decides (1-d deviation fields are per rope), never a length compared with k.
+    cfg = CFG.replace(t_end=3.0, record_every=10)
+    xi = jnp.array([[0.0, 5e-4], [0.0, 1e-3]])
+    devs = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=xi)
+    res = jh.sweep(paper_params, paper_profile, devs, cfg)
+    for b in range(2):
+        one = jh.simulate(paper_params, paper_profile,
+                          jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=xi[b]), cfg)
+        # the whole history, not just t = 0
+        np.testing.assert_allclose(np.asarray(res.tension_bottom[b]), np.asarray(one.tension_bottom),
+                                   rtol=1e-10, atol=1e-6)
+
+
+def test_sweep_validates_batched_values(paper_params, paper_profile):
+    bad = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(jnp.array([0.0, jnp.nan]))
+    with pytest.raises(ValueError, match="DriveDeviation.xi"):
+        jh.sweep(paper_params, paper_profile, bad, CFG)
+    neg = jax.vmap(lambda k: jh.DriveDeviation.paper(kappa_s=k))(jnp.array([1e-3, -1e-3]))
+    with pytest.raises(ValueError, match="DriveDeviation.kappa_s"):
+        jh.sweep(paper_params, paper_profile, neg, CFG)
+
+
+def test_sweep_errors(paper_params, paper_profile):
     with pytest.raises(ValueError, match="nothing to sweep"):
-        jh.sweep(P, PROFILE, jh.DriveDeviation.paper(), CFG)
+        jh.sweep(paper_params, paper_profile, jh.DriveDeviation.paper(), CFG)
 
 
 def test_sharded_sweep_matches_unsharded_on_4_cpu_devices():

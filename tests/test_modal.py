@@ -4,6 +4,7 @@ import pytest
 from scipy.optimize import brentq
 
 import jaxhoist as jh
+from jaxhoist import modal
 
 
 def _roots(fun, w_max, step=2e-3):
@@ -64,3 +65,14 @@ def test_frequencies_fall_with_length_and_count_validation():
     assert f_long[0] < f_short[0]
     with pytest.raises(ValueError, match="count"):
         jh.natural_frequencies(p, 100.0, count=0)
+
+
+def test_mode_character_closed_form():
+    # With Qb = Qc = 0 the twist problem (rope theta, theta_c) and the stretch problem (rope u,
+    # u_c, phi_c) decouple exactly: no mode has both rope stretch and rope twist energy.
+    p = jh.HoistParams.paper(Qb=0.0, Qc=0.0)
+    md = jh.modes(p, 700.0, 4)
+    frac = np.asarray(modal.mode_character(p, md.shapes, 700.0, 4))
+    np.testing.assert_allclose(frac.sum(axis=1), 1.0, rtol=1e-12)
+    assert np.all(np.minimum(frac[:, 0], frac[:, 1]) < 1e-9)
+    assert (frac[:, 0] > 0.5).sum() > 5 and (frac[:, 1] > 0.5).sum() > 5
