@@ -98,6 +98,7 @@ nav:
       - Paper reproduction: notebooks/paper_reproduction.ipynb
       - Two formulations: notebooks/formulations.ipynb
       - Tolerance design: notebooks/tolerance_design.ipynb
+      - Load cases: notebooks/load_cases.ipynb
   - API reference:
       - api/index.md
       - Model inputs: api/inputs.md

@@ -3,6 +3,7 @@
 Everything is measured side by side in one run (shared, noisy machines): ratios first,
 absolute times as context. Each comparison first checks that the implementations agree.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,7 +21,6 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxhoist as jh
-from jaxhoist import metrics
 
 HERE = Path(__file__).parent
 P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
@@ -51,17 +51,29 @@ def peers(t_end, quick):
     t_jax, r = _timed(lambda: jh.simulate(P, PROFILE, dev, cfg))
     t_np, (tt, T, Tt) = _timed(lambda: Model(5).run(t_end=t_end))
     agree = float(np.abs(T - np.asarray(r.tension_bottom)).max() / np.abs(T).max())
-    out = {"t_end_s": t_end, "steps": int(round(t_end / 1e-3)), "jaxhoist_s": t_jax, "numpy_s": t_np,
-           "numpy_over_jaxhoist": t_np / t_jax, "agreement_rel": agree}
+    out = {
+        "t_end_s": t_end,
+        "steps": int(round(t_end / 1e-3)),
+        "jaxhoist_s": t_jax,
+        "numpy_s": t_np,
+        "numpy_over_jaxhoist": t_np / t_jax,
+        "agreement_rel": agree,
+    }
     if not quick:
         from .ivp_peer import run_radau
+
         t_ivp_end = 1.0
         cfg1 = cfg.replace(t_end=t_ivp_end)
         jh.simulate(P, PROFILE, dev, cfg1)
         t_j1, r1 = _timed(lambda: jh.simulate(P, PROFILE, dev, cfg1))
         t_ivp, (ti, Ti, nfev) = _timed(lambda: run_radau(t_end=t_ivp_end))
-        out.update(radau_t_end_s=t_ivp_end, radau_s=t_ivp, radau_over_jaxhoist=t_ivp / t_j1, radau_nfev=int(nfev),
-                   radau_vs_newmark_max_abs_N=float(np.abs(Ti - np.asarray(r1.tension_bottom)).max()))
+        out.update(
+            radau_t_end_s=t_ivp_end,
+            radau_s=t_ivp,
+            radau_over_jaxhoist=t_ivp / t_j1,
+            radau_nfev=int(nfev),
+            radau_vs_newmark_max_abs_N=float(np.abs(Ti - np.asarray(r1.tension_bottom)).max()),
+        )
     return out
 
 
@@ -70,8 +82,13 @@ def single_descent():
     dev = jh.DriveDeviation.paper(xi=1e-3)
     first, _ = _timed(lambda: jh.simulate(P, PROFILE, dev, cfg))
     second, _ = _timed(lambda: jh.simulate(P, PROFILE, dev, cfg))
-    return {"steps": 112000, "first_call_s": first, "compile_s": first - second, "run_s": second,
-            "us_per_step": 1e6 * second / 112000}
+    return {
+        "steps": 112000,
+        "first_call_s": first,
+        "compile_s": first - second,
+        "run_s": second,
+        "us_per_step": 1e6 * second / 112000,
+    }
 
 
 def scaling(ns, t_end):
@@ -137,10 +154,17 @@ def accuracy(t_end, quick):
     if not quick:
         t_lo, (_, T_lo, nf_lo) = _timed(lambda: run_radau(t_end=t_end, record_dt=ACC_FINE_DT, rtol=1e-4, atol=1e-6))
         err = np.abs(T_lo - T_ref)
-        peers.append({"name": "Radau rtol 1e-4", "s_per_sim_s": t_lo / t_end, "nfev": int(nf_lo),
-                      "raw_N": float(err.max()),
-                      "lowpass_N": float(np.abs(_lowpass(_bin_mean(T_lo - T_ref, int(round(ACC_BIN / ACC_FINE_DT))),
-                                                         1 / ACC_BIN)).max())})
+        peers.append(
+            {
+                "name": "Radau rtol 1e-4",
+                "s_per_sim_s": t_lo / t_end,
+                "nfev": int(nf_lo),
+                "raw_N": float(err.max()),
+                "lowpass_N": float(
+                    np.abs(_lowpass(_bin_mean(T_lo - T_ref, int(round(ACC_BIN / ACC_FINE_DT))), 1 / ACC_BIN)).max()
+                ),
+            }
+        )
     dev = jh.DriveDeviation.paper(xi=5e-4)
     rows = []
     for integrator, rho in ACC_INTEGRATORS:
@@ -155,18 +179,35 @@ def accuracy(t_end, quick):
             Tm = np.asarray(jh.simulate(P, PROFILE, dev, mean).tension_bottom)[1:]
             ref = T_ref[::stride]
             low = _lowpass(Tm - _bin_mean(ref, bins), 1 / ACC_BIN)
-            rows.append({"integrator": integrator, "rho_inf": rho, "dt": dt, "s_per_sim_s": run / t_end,
-                         "us_per_step": 1e6 * run / (t_end / dt), "raw_N": float(np.abs(T - ref).max()),
-                         "lowpass_N": float(np.abs(low).max()),
-                         "aliased_N": float(np.abs(_lowpass(T[bins::bins] - ref[bins::bins], 1 / ACC_BIN)).max())})
+            rows.append(
+                {
+                    "integrator": integrator,
+                    "rho_inf": rho,
+                    "dt": dt,
+                    "s_per_sim_s": run / t_end,
+                    "us_per_step": 1e6 * run / (t_end / dt),
+                    "raw_N": float(np.abs(T - ref).max()),
+                    "lowpass_N": float(np.abs(low).max()),
+                    "aliased_N": float(np.abs(_lowpass(T[bins::bins] - ref[bins::bins], 1 / ACC_BIN)).max()),
+                }
+            )
     need = {}
     for integrator, rho in ACC_INTEGRATORS:
         key = integrator if integrator == "newmark" else f"{integrator} rho_inf={rho:g}"
         mine = [r for r in rows if r["integrator"] == integrator and r["rho_inf"] == rho]
-        need[key] = {kind: max((r["dt"] for r in mine if r[kind] <= ACC_TARGET_N), default=None)
-                     for kind in ("raw_N", "lowpass_N")}
-    out = {"t_end_s": t_end, "reference": "Radau rtol 1e-6 atol 1e-8", "reference_s": t_ref, "peers": peers,
-           "rows": rows, "largest_dt_for_10N": need, "quick": quick}
+        need[key] = {
+            kind: max((r["dt"] for r in mine if r[kind] <= ACC_TARGET_N), default=None)
+            for kind in ("raw_N", "lowpass_N")
+        }
+    out = {
+        "t_end_s": t_end,
+        "reference": "Radau rtol 1e-6 atol 1e-8",
+        "reference_s": t_ref,
+        "peers": peers,
+        "rows": rows,
+        "largest_dt_for_10N": need,
+        "quick": quick,
+    }
     try:
         out["plot"] = _accuracy_plot(out)
     except Exception as exc:  # the numbers matter more than the figure
@@ -222,8 +263,9 @@ print(json.dumps({"run_s": run, "max_rss_MB": resource.getrusage(resource.RUSAGE
 def gradient(t_end):
     out = {}
     for mode in ("forward", "gradient"):
-        proc = subprocess.run([sys.executable, "-c", _GRAD_SCRIPT, mode, str(t_end)], capture_output=True, text=True,
-                              check=True)
+        proc = subprocess.run(
+            [sys.executable, "-c", _GRAD_SCRIPT, mode, str(t_end)], capture_output=True, text=True, check=True
+        )
         out[mode] = json.loads(proc.stdout.strip().splitlines()[-1])
     out["time_ratio"] = out["gradient"]["run_s"] / out["forward"]["run_s"]
     out["extra_rss_MB"] = out["gradient"]["max_rss_MB"] - out["forward"]["max_rss_MB"]
@@ -234,11 +276,22 @@ def gradient(t_end):
 def _markdown(res):
     """RESULTS.md: every section that ran, the failures named, the targets of the issue last."""
     m = res["meta"]
-    L = ["# jaxhoist benchmarks", "", f"Run {m['date']} on {m['cpu']} ({m['cores']} cores), JAX {m['jax']}, "
-         f"float64, CPU. Command: `python -m benchmarks{' --quick' if m['quick'] else ''}` (each section in its own "
-         "process, with a timeout). Ratios first, absolute times as context.", ""]
-    for name, render in (("peers", _md_peers), ("single_descent", _md_single), ("accuracy", _md_accuracy),
-                         ("scaling", _md_scaling), ("batch", _md_batch), ("gradient", _md_gradient)):
+    L = [
+        "# jaxhoist benchmarks",
+        "",
+        f"Run {m['date']} on {m['cpu']} ({m['cores']} cores), JAX {m['jax']}, "
+        f"float64, CPU. Command: `python -m benchmarks{' --quick' if m['quick'] else ''}` (each section in its own "
+        "process, with a timeout). Ratios first, absolute times as context.",
+        "",
+    ]
+    for name, render in (
+        ("peers", _md_peers),
+        ("single_descent", _md_single),
+        ("accuracy", _md_accuracy),
+        ("scaling", _md_scaling),
+        ("batch", _md_batch),
+        ("gradient", _md_gradient),
+    ):
         sec = res.get(name)
         if sec is None:
             continue
@@ -256,22 +309,31 @@ def _ok(res, name):
 
 
 def _md_peers(res, p):
-    L = ["## Peers (same model, same dt = 1 ms, tight ropes, n = 5)", "",
-         "| comparison | ratio | context |", "|---|---|---|",
-         f"| NumPy per-step assembly + `numpy.linalg.solve` / jaxhoist | **{p['numpy_over_jaxhoist']:.1f}x** | "
-         f"{p['t_end_s']:g} s simulated: NumPy {p['numpy_s']:.2f} s, jaxhoist {p['jaxhoist_s']:.3f} s; "
-         f"agree to {p['agreement_rel']:.1e} relative |"]
+    L = [
+        "## Peers (same model, same dt = 1 ms, tight ropes, n = 5)",
+        "",
+        "| comparison | ratio | context |",
+        "|---|---|---|",
+        f"| NumPy per-step assembly + `numpy.linalg.solve` / jaxhoist | **{p['numpy_over_jaxhoist']:.1f}x** | "
+        f"{p['t_end_s']:g} s simulated: NumPy {p['numpy_s']:.2f} s, jaxhoist {p['jaxhoist_s']:.3f} s; "
+        f"agree to {p['agreement_rel']:.1e} relative |",
+    ]
     if "radau_s" in p:
-        L += [f"| `solve_ivp` Radau (rtol 1e-6, atol 1e-8) / jaxhoist | **{p['radau_over_jaxhoist']:.0f}x** | "
-              f"{p['radau_t_end_s']:g} s simulated: {p['radau_s']:.1f} s, {p['radau_nfev']} RHS evaluations; "
-              f"max abs(T_Radau - T_Newmark) = {p['radau_vs_newmark_max_abs_N']:.0f} N |"]
+        L += [
+            f"| `solve_ivp` Radau (rtol 1e-6, atol 1e-8) / jaxhoist | **{p['radau_over_jaxhoist']:.0f}x** | "
+            f"{p['radau_t_end_s']:g} s simulated: {p['radau_s']:.1f} s, {p['radau_nfev']} RHS evaluations; "
+            f"max abs(T_Radau - T_Newmark) = {p['radau_vs_newmark_max_abs_N']:.0f} N |"
+        ]
     L += ["", "diffrax (optional peer of the issue) is not installed here and not a dependency; not measured."]
     return L
 
 
 def _md_single(res, s):
-    L = ["## Single descent (112 s, n = 5, dt = 1 ms, 112000 steps)", "",
-         f"- after compilation: **{s['run_s']:.2f} s = {s['us_per_step']:.1f} us/step**; compile {s['compile_s']:.1f} s"]
+    L = [
+        "## Single descent (112 s, n = 5, dt = 1 ms, 112000 steps)",
+        "",
+        f"- after compilation: **{s['run_s']:.2f} s = {s['us_per_step']:.1f} us/step**; compile {s['compile_s']:.1f} s",
+    ]
     if _ok(res, "peers"):
         p = res["peers"]
         L += [f"- the NumPy peer at its measured per-step cost: {s['steps'] * p['numpy_s'] / p['steps']:.0f} s"]
@@ -279,23 +341,29 @@ def _md_single(res, s):
 
 
 def _md_accuracy(res, acc):
-    L = [f"## Accuracy per cost (tight case xi = 5e-4, n = 5, first {acc['t_end_s']:g} s)", "",
-         f"Reference: {acc['reference']} ({acc['reference_s']:.0f} s), sampled every {ACC_FINE_DT * 1e3:g} ms. "
-         "`raw`: max abs(T - T_ref) of the bottom tension over every step. `< 10 Hz`: both series averaged over the same "
-         "10 ms intervals (jaxhoist `record=\"mean\"`, the reference over the same discrete times), then the < 10 Hz "
-         "part of the difference (zero-phase Butterworth). `aliased`: the same low-pass of 10 ms *point* samples, "
-         "which folds the > 50 Hz element-mode error into the band. Cost: wall time per simulated second.", "",
-         "| integrator | dt [ms] | raw [N] | < 10 Hz [N] | aliased [N] | us/step | s per simulated s |",
-         "|---|---|---|---|---|---|---|"]
+    L = [
+        f"## Accuracy per cost (tight case xi = 5e-4, n = 5, first {acc['t_end_s']:g} s)",
+        "",
+        f"Reference: {acc['reference']} ({acc['reference_s']:.0f} s), sampled every {ACC_FINE_DT * 1e3:g} ms. "
+        "`raw`: max abs(T - T_ref) of the bottom tension over every step. `< 10 Hz`: both series averaged over the same "
+        '10 ms intervals (jaxhoist `record="mean"`, the reference over the same discrete times), then the < 10 Hz '
+        "part of the difference (zero-phase Butterworth). `aliased`: the same low-pass of 10 ms *point* samples, "
+        "which folds the > 50 Hz element-mode error into the band. Cost: wall time per simulated second.",
+        "",
+        "| integrator | dt [ms] | raw [N] | < 10 Hz [N] | aliased [N] | us/step | s per simulated s |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in acc["rows"]:
         name = "Newmark" if r["integrator"] == "newmark" else f"gen.-alpha rho_inf={r['rho_inf']:g}"
-        L += [f"| {name} | {r['dt'] * 1e3:g} | {r['raw_N']:.1f} | {r['lowpass_N']:.2f} | {r['aliased_N']:.1f} | "
-              f"{r['us_per_step']:.1f} | {r['s_per_sim_s']:.3f} |"]
+        L += [
+            f"| {name} | {r['dt'] * 1e3:g} | {r['raw_N']:.1f} | {r['lowpass_N']:.2f} | {r['aliased_N']:.1f} | "
+            f"{r['us_per_step']:.1f} | {r['s_per_sim_s']:.3f} |"
+        ]
     for p in acc["peers"][1:]:
         L += [f"| {p['name']} | adaptive | {p['raw_N']:.2f} | {p['lowpass_N']:.3f} | - | - | {p['s_per_sim_s']:.1f} |"]
     L += ["", f"Largest dt meeting the {ACC_TARGET_N:g} N target (of those tried; None: none did):", ""]
     for key, v in acc["largest_dt_for_10N"].items():
-        fmt = lambda d: "None" if d is None else f"{d * 1e3:g} ms"  # noqa: E731
+        fmt = lambda d: "None" if d is None else f"{d * 1e3:g} ms"
         L += [f"- {key}: raw {fmt(v['raw_N'])}, < 10 Hz {fmt(v['lowpass_N'])}"]
     if "plot" in acc:
         L += ["", f"![accuracy vs cost]({acc['plot']})"]
@@ -303,49 +371,69 @@ def _md_accuracy(res, acc):
 
 
 def _md_scaling(res, rows):
-    L = ["## Scaling with elements (per-step time, ratio to n = 5)", "", "| n | ratio | us/step | compile s |",
-         "|---|---|---|---|"]
+    L = [
+        "## Scaling with elements (per-step time, ratio to n = 5)",
+        "",
+        "| n | ratio | us/step | compile s |",
+        "|---|---|---|---|",
+    ]
     return L + [f"| {r['n']} | {r['ratio_to_n5']:.2f} | {r['us_per_step']:.1f} | {r['compile_s']:.1f} |" for r in rows]
 
 
 def _md_batch(res, rows):
-    L = [f"## Batch throughput (`jh.sweep`, {res['batch_t_end']:g} s simulated per design, chunks of <= 32)", "",
-         "| B | time per design / B = 1 | s per design |", "|---|---|---|"]
+    L = [
+        f"## Batch throughput (`jh.sweep`, {res['batch_t_end']:g} s simulated per design, chunks of <= 32)",
+        "",
+        "| B | time per design / B = 1 | s per design |",
+        "|---|---|---|",
+    ]
     return L + [f"| {r['B']} | {r['ratio_to_B1']:.2f} | {r['s_per_design']:.3f} |" for r in rows]
 
 
 def _md_gradient(res, g):
-    return [f"## Gradient of the smooth imbalance ({g['t_end']}, checkpointed scan)", "",
-            f"- time: **{g['time_ratio']:.2f}x** the forward run ({g['gradient']['run_s']:.1f} s vs {g['forward']['run_s']:.1f} s)",
-            f"- peak memory (max RSS of a fresh process, compilation included): gradient {g['gradient']['max_rss_MB']:.0f} MB, "
-            f"forward {g['forward']['max_rss_MB']:.0f} MB: **+{g['extra_rss_MB']:.0f} MB**"]
+    return [
+        f"## Gradient of the smooth imbalance ({g['t_end']}, checkpointed scan)",
+        "",
+        f"- time: **{g['time_ratio']:.2f}x** the forward run ({g['gradient']['run_s']:.1f} s vs {g['forward']['run_s']:.1f} s)",
+        f"- peak memory (max RSS of a fresh process, compilation included): gradient {g['gradient']['max_rss_MB']:.0f} MB, "
+        f"forward {g['forward']['max_rss_MB']:.0f} MB: **+{g['extra_rss_MB']:.0f} MB**",
+    ]
 
 
 def _md_targets(res):
     L = ["## Against the targets of the benchmark issue", "", "| target | goal | measured |", "|---|---|---|"]
     if _ok(res, "single_descent") and _ok(res, "peers"):
         s, p = res["single_descent"], res["peers"]
-        L += [f"| single descent after compilation | <= 0.5 s (>= 50x NumPy) | {s['run_s']:.2f} s "
-              f"({s['steps'] * p['numpy_s'] / p['steps'] / s['run_s']:.0f}x NumPy) |"]
+        L += [
+            f"| single descent after compilation | <= 0.5 s (>= 50x NumPy) | {s['run_s']:.2f} s "
+            f"({s['steps'] * p['numpy_s'] / p['steps'] / s['run_s']:.0f}x NumPy) |"
+        ]
     if _ok(res, "scaling"):
         rows = res["scaling"]
-        L += [f"| t(n = {rows[-1]['n']}) / t(n = 5) | <= 20 (n = 80) | {rows[-1]['ratio_to_n5']:.1f} |",
-              f"| compile time | <= 10 s | up to {max(r['compile_s'] for r in rows):.1f} s |"]
+        L += [
+            f"| t(n = {rows[-1]['n']}) / t(n = 5) | <= 20 (n = 80) | {rows[-1]['ratio_to_n5']:.1f} |",
+            f"| compile time | <= 10 s | up to {max(r['compile_s'] for r in rows):.1f} s |",
+        ]
     if _ok(res, "batch"):
         rows = res["batch"]
         L += [f"| batch of {rows[-1]['B']}: time per descent / single | <= 1/5 | {rows[-1]['ratio_to_B1']:.2f} |"]
     if _ok(res, "gradient"):
         g = res["gradient"]
-        L += [f"| gradient | <= 4x forward, <= 256 MB over forward | {g['time_ratio']:.1f}x, +{g['extra_rss_MB']:.0f} MB |"]
+        L += [
+            f"| gradient | <= 4x forward, <= 256 MB over forward | {g['time_ratio']:.1f}x, +{g['extra_rss_MB']:.0f} MB |"
+        ]
     return L
 
 
 def _sections(q):
-    steps = [("peers", lambda: peers(1.0 if q else 5.0, q)), ("single_descent", single_descent),
-             ("accuracy", lambda: accuracy(0.2 if q else 1.0, q)),
-             ("scaling", lambda: scaling((5, 10) if q else (5, 10, 20, 40, 80), 0.5 if q else 2.0)),
-             ("batch", lambda: batch((1, 8) if q else (1, 8, 32, 96), 0.5 if q else 2.0)),
-             ("gradient", lambda: gradient(2.0 if q else None))]
+    steps = [
+        ("peers", lambda: peers(1.0 if q else 5.0, q)),
+        ("single_descent", single_descent),
+        ("accuracy", lambda: accuracy(0.2 if q else 1.0, q)),
+        ("scaling", lambda: scaling((5, 10) if q else (5, 10, 20, 40, 80), 0.5 if q else 2.0)),
+        ("batch", lambda: batch((1, 8) if q else (1, 8, 32, 96), 0.5 if q else 2.0)),
+        ("gradient", lambda: gradient(2.0 if q else None)),
+    ]
     return dict(steps)
 
 
@@ -359,8 +447,15 @@ def main(argv=None):
     if args.section:  # child process: one section, JSON on stdout
         print(json.dumps(_sections(q)[args.section]()))
         return
-    res = {"meta": {"date": datetime.date.today().isoformat(), "cpu": _cpu(), "cores": os.cpu_count(),
-                    "jax": jax.__version__, "quick": q}}
+    res = {
+        "meta": {
+            "date": datetime.date.today().isoformat(),
+            "cpu": _cpu(),
+            "cores": os.cpu_count(),
+            "jax": jax.__version__,
+            "quick": q,
+        }
+    }
     names = [n for n in _sections(q) if not (q and n == "single_descent")]
     for name in names:
         # Each section in a fresh process: isolates compile caches and, with a timeout, the
@@ -369,14 +464,22 @@ def main(argv=None):
         cmd = [sys.executable, "-m", "benchmarks", "--section", name] + (["--quick"] if q else [])
         try:
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout, cwd=HERE.parent)
-            res[name] = json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else {
-                "error": proc.stderr.strip().splitlines()[-1:]}
+            res[name] = (
+                json.loads(proc.stdout.strip().splitlines()[-1])
+                if proc.returncode == 0
+                else {"error": proc.stderr.strip().splitlines()[-1:]}
+            )
         except subprocess.TimeoutExpired:
             res[name] = {"error": f"timed out after {args.timeout:.0f} s"}
         print(f"[{name}] {time.perf_counter() - t0:.1f} s: {json.dumps(res[name])[:300]}", flush=True)
     res["batch_t_end"] = 0.5 if q else 2.0
     if q:
-        res["single_descent"] = {"steps": 112000, "run_s": float("nan"), "us_per_step": float("nan"), "compile_s": float("nan")}
+        res["single_descent"] = {
+            "steps": 112000,
+            "run_s": float("nan"),
+            "us_per_step": float("nan"),
+            "compile_s": float("nan"),
+        }
     (HERE / ("results_quick.json" if q else "results.json")).write_text(json.dumps(res, indent=2))
     (HERE / ("RESULTS_quick.md" if q else "RESULTS.md")).write_text(_markdown(res))
     print(_markdown(res))

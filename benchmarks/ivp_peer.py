@@ -3,6 +3,7 @@
 Constraints are eliminated by a null-space basis Z of G: Q = G^+ b(t) + Z q, and the
 equations are projected with Z^T (the paper's eqs. 17-19). Matrices come from the NumPy peer.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,9 +18,9 @@ def run_radau(xi=5e-4, kappa_s=1e-3, n=5, t_end=5.0, record_dt=0.01, rtol=1e-6, 
     G = m.G
     Gp = G.T @ np.linalg.inv(G @ G.T)
     _, _, vh = np.linalg.svd(G)
-    Z = vh[G.shape[0]:].T
+    Z = vh[G.shape[0] :].T
     nq = Z.shape[1]
-    rb = lambda e: np.concatenate([e, np.zeros(3 * m.k)])  # noqa: E731
+    rb = lambda e: np.concatenate([e, np.zeros(3 * m.k)])
 
     def parts(t):
         l, v, a = profile(t)
@@ -36,8 +37,9 @@ def run_radau(xi=5e-4, kappa_s=1e-3, n=5, t_end=5.0, record_dt=0.01, rtol=1e-6, 
     def jac(t, y):
         _, M, C, K, *_ = parts(t)
         Mr = Z.T @ M @ Z
-        return np.block([[np.zeros((nq, nq)), np.eye(nq)],
-                         [-np.linalg.solve(Mr, Z.T @ K @ Z), -np.linalg.solve(Mr, Z.T @ C @ Z)]])
+        return np.block(
+            [[np.zeros((nq, nq)), np.eye(nq)], [-np.linalg.solve(Mr, Z.T @ K @ Z), -np.linalg.solve(Mr, Z.T @ C @ Z)]]
+        )
 
     # Static equilibrium at t = 0, as in the other implementations.
     l0 = profile(0.0)[0]

@@ -7,12 +7,31 @@ restarts at the jumps of a(t). Tight ropes (no slack switching). Written from MO
 independently of the jaxhoist package: it is also the cross-check of
 ``tests/test_peers.py``.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-TABLE1 = dict(rho=11.5, J=4.518e-3, Qa=1.746e8, Qb=8.539e5, Qc=7.969e5, Qd=1.227e4, zu=1.3e-4, zt=1.3e-4,
-              m_c=20e3, J_cx=8.313e3, J_cz=1.155e4, k_c=8e5, c_c=6.7e4, r1=1.1, r2=0.8, d=0.35, R=2.5, g=9.81)
+TABLE1 = dict(
+    rho=11.5,
+    J=4.518e-3,
+    Qa=1.746e8,
+    Qb=8.539e5,
+    Qc=7.969e5,
+    Qd=1.227e4,
+    zu=1.3e-4,
+    zt=1.3e-4,
+    m_c=20e3,
+    J_cx=8.313e3,
+    J_cz=1.155e4,
+    k_c=8e5,
+    c_c=6.7e4,
+    r1=1.1,
+    r2=0.8,
+    d=0.35,
+    R=2.5,
+    g=9.81,
+)
 _GX, _GW = np.polynomial.legendre.leggauss(3)
 _GS, _GW = 0.5 * (_GX + 1), 0.5 * _GW
 
@@ -38,8 +57,7 @@ def deviation(l, v, a, xi, kappa_s, l0=30.0, R=2.5):
     s = l - l0
     p = lobes * s / R
     slope = kappa_s * lobes * np.cos(p) + xis
-    return (kappa_s * R * np.sin(p) + xis * s, slope * v,
-            slope * a - kappa_s * lobes**2 * np.sin(p) * v**2 / R)
+    return (kappa_s * R * np.sin(p) + xis * s, slope * v, slope * a - kappa_s * lobes**2 * np.sin(p) * v**2 / R)
 
 
 class Model:
@@ -77,12 +95,13 @@ class Model:
         Ntt = (v**2 / l**2) * xi[..., None] ** 2 * ddN + (xi * (2 * v**2 / l**2 - a / l))[..., None] * dN
         x = xi * l / n
         w = _GW * l / n
-        I = lambda A, B: np.einsum("q,jqa,jqb->jab", w, A, B)  # noqa: E731
+        I = lambda A, B: np.einsum("q,jqa,jqb->jab", w, A, B)
         A1, A2, A3, A4, A5 = I(Nf, Nf), I(Nx, Nf), I(Nf, Nt), I(Nx, Nx), I(Nx, Nt)
         A6, A7, A14 = I(Nf, Ntt), I(Nf, Ntx), I(Nf, Nxx)
         A8, A9 = np.einsum("q,jqa->ja", w, Nf), np.einsum("q,jqa->ja", w, Nx)
         A15 = np.einsum("q,jq,jqa->ja", w, x, Nx)
-        d = np.zeros((n, 1, 1)); d[-1] = 1.0
+        d = np.zeros((n, 1, 1))
+        d[-1] = 1.0
         e3 = np.array([0.0, 0.0, 1.0])
         dN1 = np.array([1.0, -4.0, 3.0])
         A10 = e3
@@ -95,22 +114,38 @@ class Model:
         rho, J, Qa, Qb, Qc, Qd = (p[x] for x in ("rho", "J", "Qa", "Qb", "Qc", "Qd"))
         mk = p["m_c"] / self.k
         g = p["g"]
-        M = np.zeros((self.D, self.D)); C = np.zeros_like(M); K = np.zeros_like(M); F = np.zeros(self.D)
-        blk = lambda a11, a12, a21, a22: np.concatenate(  # noqa: E731
-            [np.concatenate([a11, a12], 2), np.concatenate([a21, a22], 2)], 1)
+        M = np.zeros((self.D, self.D))
+        C = np.zeros_like(M)
+        K = np.zeros_like(M)
+        F = np.zeros(self.D)
+        blk = lambda a11, a12, a21, a22: np.concatenate(
+            [np.concatenate([a11, a12], 2), np.concatenate([a21, a22], 2)], 1
+        )
         z = np.zeros_like(A1)
         me = blk(rho * A1, z, z, J * A1)
         ce = blk(rho * ck + p["zu"] * Qa * A2T, p["zu"] * Qb * A2T, p["zt"] * Qc * A2T, J * ck + p["zt"] * Qd * A2T)
         ks = 0.5 * (Qb + Qc) * A4
-        ke = blk(rho * kk + Qa * A4 + p["zu"] * Qa * A7, ks + p["zu"] * Qb * A7, ks + p["zt"] * Qc * A7,
-                 J * kk + Qd * A4 + p["zt"] * Qd * A7)
-        fu = rho * v**2 * A9 + rho * (g - a) * A8 - (rho * g * l + mk * g) * A9 + rho * g * A15 - d[:, :, 0] * rho * v**2 * A10
+        ke = blk(
+            rho * kk + Qa * A4 + p["zu"] * Qa * A7,
+            ks + p["zu"] * Qb * A7,
+            ks + p["zt"] * Qc * A7,
+            J * kk + Qd * A4 + p["zt"] * Qd * A7,
+        )
+        fu = (
+            rho * v**2 * A9
+            + rho * (g - a) * A8
+            - (rho * g * l + mk * g) * A9
+            + rho * g * A15
+            - d[:, :, 0] * rho * v**2 * A10
+        )
         ft = (-(mk + rho * l) * g * A9 + rho * g * A15) * Qc / Qa
         fe = np.concatenate([fu, ft], 1)
         for i in range(self.k):
             dofs = self.dofs + i * self.P
             r, c = dofs[:, :, None], dofs[:, None, :]
-            np.add.at(M, (r, c), me); np.add.at(C, (r, c), ce); np.add.at(K, (r, c), ke)
+            np.add.at(M, (r, c), me)
+            np.add.at(C, (r, c), ce)
+            np.add.at(K, (r, c), ke)
             np.add.at(F, dofs, fe)
         o = self.k * self.P
         M[o:, o:] = np.diag([p["m_c"], p["J_cx"], p["J_cz"]])
@@ -123,7 +158,7 @@ class Model:
         m = self.G.shape[0]
         S = np.block([[A, -self.G.T], [self.G, np.zeros((m, m))]])
         sol = np.linalg.solve(S, np.concatenate([rhs, r]))
-        return sol[: self.D], sol[self.D:]
+        return sol[: self.D], sol[self.D :]
 
     def tension_bottom(self, Q, l):
         n, N = self.n, self.N
@@ -131,13 +166,13 @@ class Model:
         out = []
         for i in range(self.k):
             o = i * self.P
-            eps, phi = Q[o + 2 * n - 2:o + 2 * n + 1] @ dN1, Q[o + N + 2 * n - 2:o + N + 2 * n + 1] @ dN1
+            eps, phi = Q[o + 2 * n - 2 : o + 2 * n + 1] @ dN1, Q[o + N + 2 * n - 2 : o + N + 2 * n + 1] @ dN1
             out.append(self.p["m_c"] * self.p["g"] / self.k + self.p["Qa"] * eps + self.p["Qb"] * phi)
         return np.array(out)
 
     def run(self, xi=5e-4, kappa_s=1e-3, dt=1e-3, t_end=5.0, record_every=10, beta=0.25, gamma=0.5):
         steps = int(round(t_end / dt))
-        rb = lambda e: np.concatenate([e, np.zeros(3 * self.k)])  # noqa: E731
+        rb = lambda e: np.concatenate([e, np.zeros(3 * self.k)])
         l, v, a = profile(0.0)
         M0, C0, K0, F0 = self.matrices(l, 0.0, 0.0)
         e, de, dde = deviation(l, 0.0, 0.0, xi, kappa_s)
@@ -155,8 +190,9 @@ class Model:
             e, de, dde = deviation(l, v, a, xi, kappa_s)
             Qp = Q + dt * V + dt**2 * (0.5 - beta) * A
             Vp = V + dt * (1 - gamma) * A
-            A, lam = self.kkt(M + gamma * dt * C + beta * dt**2 * K, F - C @ Vp - K @ Qp,
-                              (rb(e) - self.G @ Qp) / (beta * dt**2))
+            A, lam = self.kkt(
+                M + gamma * dt * C + beta * dt**2 * K, F - C @ Vp - K @ Qp, (rb(e) - self.G @ Qp) / (beta * dt**2)
+            )
             Q, V = Qp + beta * dt**2 * A, Vp + gamma * dt * A
             if profile(t, side=-1)[2] != profile(t, side=1)[2]:  # restart at a jump of a(t)
                 l, v, a = profile(t, side=1)
@@ -164,5 +200,7 @@ class Model:
                 e, de, dde = deviation(l, v, a, xi, kappa_s)
                 A, lam = self.kkt(M, F - C @ V - K @ Q, rb(dde) - (self.G @ Q - rb(e)) / (beta * dt**2))
             if i % record_every == 0:
-                rec_t.append(t); rec_T.append(self.tension_bottom(Q, l)); rec_top.append(-lam[: self.k])
+                rec_t.append(t)
+                rec_T.append(self.tension_bottom(Q, l))
+                rec_top.append(-lam[: self.k])
         return np.array(rec_t), np.array(rec_T), np.array(rec_top)

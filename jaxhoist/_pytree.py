@@ -1,4 +1,5 @@
 """Frozen-dataclass pytrees and boundary validation helpers (private)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -8,7 +9,6 @@ from typing import Any, dataclass_transform
 import jax
 import jax.numpy as jnp
 import numpy as np
-
 
 #: The annotation of a numeric pytree field: a number or array on input, a float64 JAX array
 #: after validation, a tracer inside transformations (so no narrower static type fits).
@@ -24,7 +24,7 @@ def static_field(**kwargs):
 def pytree_dataclass(cls):
     """Make ``cls`` a frozen dataclass registered as a JAX pytree.
 
-    Fields declared with :func:`static_field` are metadata; the others are leaves.
+    Fields declared with `static_field` are metadata; the others are leaves.
     Unflattening bypasses ``__init__``/``__post_init__`` so that JAX transformations,
     which rebuild objects with tracers or placeholder leaves, never trigger validation.
     """
@@ -113,7 +113,9 @@ def broadcast_rope(value, k: int, name: str):
     if arr.ndim == 0:
         return jnp.broadcast_to(arr, (k,))
     if arr.shape != (k,):
-        raise ValueError(f"{name} has shape {tuple(arr.shape)}; it must be a scalar or have shape ({k},), one value per rope")
+        raise ValueError(
+            f"{name} has shape {tuple(arr.shape)}; it must be a scalar or have shape ({k},), one value per rope"
+        )
     return arr
 
 

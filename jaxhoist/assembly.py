@@ -4,6 +4,7 @@ DOF layout (``Layout``): rope i occupies ``[i*2N, (i+1)*2N)`` with its N = 2n+1 
 nodal displacements u_{i,0..2n} [m] first and its torsional angles theta_{i,0..2n} [rad]
 second; the last three DOFs are the conveyance's u_c [m], theta_c [rad], phi_c [rad].
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -14,7 +15,6 @@ import numpy as np
 
 from .elements import Integrals, all_integrals, element_matrices, rope_element_matrices
 from .params import ROPE_FIELDS
-
 
 
 class Layout(NamedTuple):
@@ -83,7 +83,7 @@ class Blocks(NamedTuple):
         s = 2 * (2 * n + 1)
         xr = x[: k * s].reshape(k, s)[:, element_dofs(n)]  # (k, n, 6): static gather
         y = jnp.einsum("knab,knb->kna", self.ropes, xr)
-        return jnp.concatenate([sum_to_nodes(y).reshape(-1), self.conv @ x[k * s:]])
+        return jnp.concatenate([sum_to_nodes(y).reshape(-1), self.conv @ x[k * s :]])
 
 
 def load_matrix(C: Blocks, K: Blocks) -> jnp.ndarray:
@@ -136,7 +136,7 @@ def _block_diag(ropes, conv):
     eye = jnp.eye(k)
     top = jnp.einsum("ij,iab->iajb", eye, ropes).reshape(k * s, k * s)
     out = jnp.zeros((k * s + 3, k * s + 3))
-    return out.at[: k * s, : k * s].set(top).at[k * s:, k * s:].set(conv)
+    return out.at[: k * s, : k * s].set(top).at[k * s :, k * s :].set(conv)
 
 
 def conveyance_blocks(params, acceleration):
@@ -167,19 +167,50 @@ def _with_conveyance(params, acceleration, m, c, k, f):
 # Each integral is a fixed matrix times monomials of (l, v, a) (docs/model.md): N depends
 # on t only through x / l, so dx brings l, N_x 1/l, N_t v/l, N_tt v^2/l^2 and a/l.
 _MONOMIALS = {
-    "A1": ("l",), "A2": ("1",), "A3": ("v",), "A4": ("1/l",), "A5": ("v/l",), "A6": ("v2/l", "a"),
-    "A7": ("v/l",), "A8": ("l",), "A9": ("1",), "A10": ("1",), "A11": ("1",), "A12": ("v/l",),
-    "A13": ("1/l",), "A14": ("1/l",), "A15": ("l",), "A16": ("v/l2",), "A17": ("1/l2",),
+    "A1": ("l",),
+    "A2": ("1",),
+    "A3": ("v",),
+    "A4": ("1/l",),
+    "A5": ("v/l",),
+    "A6": ("v2/l", "a"),
+    "A7": ("v/l",),
+    "A8": ("l",),
+    "A9": ("1",),
+    "A10": ("1",),
+    "A11": ("1",),
+    "A12": ("v/l",),
+    "A13": ("1/l",),
+    "A14": ("1/l",),
+    "A15": ("l",),
+    "A16": ("v/l2",),
+    "A17": ("1/l2",),
 }
 # A sample (l, v, a) at which exactly that monomial of each integral is 1 and the others 0.
-_PROBES = {"l": (1.0, 0.0, 0.0), "1": (1.0, 0.0, 0.0), "1/l": (1.0, 0.0, 0.0), "v": (1.0, 1.0, 0.0),
-           "v/l": (1.0, 1.0, 0.0), "v2/l": (1.0, 1.0, 0.0), "a": (1.0, 0.0, 1.0),
-           "v/l2": (1.0, 1.0, 0.0), "1/l2": (1.0, 0.0, 0.0)}
+_PROBES = {
+    "l": (1.0, 0.0, 0.0),
+    "1": (1.0, 0.0, 0.0),
+    "1/l": (1.0, 0.0, 0.0),
+    "v": (1.0, 1.0, 0.0),
+    "v/l": (1.0, 1.0, 0.0),
+    "v2/l": (1.0, 1.0, 0.0),
+    "a": (1.0, 0.0, 1.0),
+    "v/l2": (1.0, 1.0, 0.0),
+    "1/l2": (1.0, 0.0, 0.0),
+}
 
 
 def _monomial(name, l, v, a):
-    return {"l": l, "1": 1.0, "1/l": 1.0 / l, "v": v, "v/l": v / l, "v2/l": v * v / l, "a": a,
-            "v/l2": v / (l * l), "1/l2": 1.0 / (l * l)}[name]
+    return {
+        "l": l,
+        "1": 1.0,
+        "1/l": 1.0 / l,
+        "v": v,
+        "v/l": v / l,
+        "v2/l": v * v / l,
+        "a": a,
+        "v/l2": v / (l * l),
+        "1/l2": 1.0 / (l * l),
+    }[name]
 
 
 def integral_basis(n: int) -> dict:
@@ -201,8 +232,9 @@ def integral_basis(n: int) -> dict:
     return out
 
 
-def assemble(params, length, velocity, acceleration, n: int, basis: dict | None = None,
-             formulation: str = "paper") -> System:
+def assemble(
+    params, length, velocity, acceleration, n: int, basis: dict | None = None, formulation: str = "paper"
+) -> System:
     """Global M, C, K, F of the unconstrained system at l, v, a (SI units) in ``formulation``.
 
     The element integrals are formed by exact scaling of the precomputed ``basis`` (see
@@ -218,8 +250,9 @@ def assemble(params, length, velocity, acceleration, n: int, basis: dict | None 
     ropes = {name: getattr(params, name) for name in ROPE_FIELDS}
 
     def one(rope):  # A10-A13 are already zero except in the last element: delta_j = 1 here
-        return jax.vmap(lambda Aj: element_matrices(Aj, 1.0, rope, l, v, a, params.m_c, params.g, params.n_ropes,
-                                                    formulation))(A)
+        return jax.vmap(
+            lambda Aj: element_matrices(Aj, 1.0, rope, l, v, a, params.m_c, params.g, params.n_ropes, formulation)
+        )(A)
 
     el = jax.vmap(one)(ropes)
     return _with_conveyance(params, a, el.mass, el.damping, el.stiffness, sum_to_nodes(el.load))

@@ -141,7 +141,7 @@ def sweep(
     n_dev = len(devices) if devices else 1
     chunk = min(chunk_size, B)
     chunk = int(math.ceil(chunk / n_dev) * n_dev)  # a multiple of the device count
-    is_none = lambda x: x is None  # noqa: E731
+    is_none = lambda x: x is None
     pl, pt = jax.tree_util.tree_flatten(p_axes, is_leaf=is_none)
     dl, dtree = jax.tree_util.tree_flatten(d_axes, is_leaf=is_none)
     fn = compiled_batch(config, n_rec, pt, tuple(pl), dtree, tuple(dl), tuple(devices) if devices else None)

@@ -16,6 +16,7 @@ The same nested dictionary is stored as ``meta`` in every output (the profile as
 ``to_dict()``: a CSV's samples are stored, not its path), so a run can be repeated from its
 own output (``jaxhoist simulate --from run.npz``).
 """
+
 from __future__ import annotations
 
 import copy
@@ -34,19 +35,39 @@ from .params import ROPE_FIELDS, SCALAR_FIELDS, HoistParams
 from .profiles_tabulated import TabulatedProfile
 from .solver import SolverConfig
 
-__all__ = ["ALTERNATIVE_MARK", "EXAMPLE_PROFILES", "PROFILE_KEYS", "TABLES", "CaseError", "build", "build_profile",
-           "check", "from_npz", "load", "merge", "paper_case", "to_toml"]
+__all__ = [
+    "ALTERNATIVE_MARK",
+    "EXAMPLE_PROFILES",
+    "PROFILE_KEYS",
+    "TABLES",
+    "CaseError",
+    "build",
+    "build_profile",
+    "check",
+    "from_npz",
+    "load",
+    "merge",
+    "paper_case",
+    "to_toml",
+]
 
 TABLES = ("params", "profile", "deviation", "solver")
 #: Deepest nesting of ``[profile.base]`` tables (an emergency stop of an emergency stop ...).
 MAX_PROFILE_DEPTH = 4
-PROFILE_KEYS = {kind: tuple(f.name for f in dataclasses.fields(cls) if f.init) + (("csv", "l0") if
-                kind == "tabulated" else ()) for kind, cls in profile_kinds().items()}
+PROFILE_KEYS = {
+    kind: tuple(f.name for f in dataclasses.fields(cls) if f.init) + (("csv", "l0") if kind == "tabulated" else ())
+    for kind, cls in profile_kinds().items()
+}
 _PARAM_KEYS = ("n_ropes", *ROPE_FIELDS, *SCALAR_FIELDS)
 _DEV_KEYS = ("kappa_s", "lobes", "alpha", "xi")
 _SOLVER_KEYS = tuple(f.name for f in dataclasses.fields(SolverConfig))
-_SOLVER_INTS = {"n_elements": limits.MAX_ELEMENTS, "record_every": limits.MAX_STEPS,
-                "contact_iterations": limits.MAX_CONTACT_ITERATIONS}
+_SOLVER_INTS = {
+    "n_elements": limits.MAX_ELEMENTS,
+    "record_every": limits.MAX_STEPS,
+    "contact_iterations": limits.MAX_CONTACT_ITERATIONS,
+}
+
+
 class CaseError(ValueError):
     """A case file or dictionary with an unknown key, a wrong type or a bad value."""
 
@@ -73,8 +94,10 @@ def _read_text(path: Path, what: str) -> str:
     if os.path.isdir(path):
         raise IsADirectoryError(f"{what} {text!r} is a directory")
     if st.st_size > limits.MAX_FILE_BYTES:
-        raise limits.LimitError(f"{what} {text!r} has {st.st_size:,} bytes, more than the limit of "
-                                f"{limits.MAX_FILE_BYTES:,} (jaxhoist.limits)")
+        raise limits.LimitError(
+            f"{what} {text!r} has {st.st_size:,} bytes, more than the limit of "
+            f"{limits.MAX_FILE_BYTES:,} (jaxhoist.limits)"
+        )
     try:
         data = path.read_bytes()
     except OSError as e:
@@ -170,8 +193,7 @@ def check(case, source: str = "case") -> dict:
         CaseError: naming ``source`` and the table or key. limits.LimitError: a count over a limit.
     """
     if not isinstance(case, dict):
-        raise CaseError(f"{source}: a case must be a table of tables ({', '.join(TABLES)}), "
-                        f"got {type(case).__name__}")
+        raise CaseError(f"{source}: a case must be a table of tables ({', '.join(TABLES)}), got {type(case).__name__}")
     allowed = {"params": _PARAM_KEYS, "deviation": _DEV_KEYS, "solver": _SOLVER_KEYS}
     for table, body in case.items():
         if table not in TABLES:
@@ -267,7 +289,7 @@ def build(case: Mapping, check_limits: bool = True, labels: Mapping[str, str] | 
 
     Args:
         case: the case (see the module docstring).
-        check_limits: also check the run against :func:`jaxhoist.limits.check_run`.
+        check_limits: also check the run against `jaxhoist.limits.check_run`.
         labels: field -> command-line option, to name options in limit errors.
 
     Returns:

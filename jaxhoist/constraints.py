@@ -13,6 +13,7 @@ Blending (docs/model.md, "Slack ropes"): row r reads  m_r (G_r Q - b_r) + (1 - m
 so m = 1 is the exact constraint, m = 0 removes it (lambda = 0), and 0 < m < 1 is a
 compliant link of stiffness s m / (1 - m).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple

@@ -57,8 +57,7 @@ def new_mask(params, cfg: SolverConfig, layout, G, Q, mask, length):
     return force / (force + SMOOTH_MASK_FORCE * params.static_tension)
 
 
-def smooth_step(params, cfg: SolverConfig, G, system, rows: ConstraintRows, length, Qp, Vp, dt, factor=None,
-                load=None):
+def smooth_step(params, cfg: SolverConfig, G, system, rows: ConstraintRows, length, Qp, Vp, dt, factor=None, load=None):
     """Step accelerations with the smooth contact law, by Newton iterations on the rope-end gaps.
 
     Each iteration linearises lambda(g) about the current gaps g_j: the attachment row reads

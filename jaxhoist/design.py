@@ -8,10 +8,11 @@ that with tight ropes the model is *linear* in the drive deviation: e_i(t) is li
 an exact superposition of 3k + 1 simulated basis responses; the sampled 95th percentile is
 then optimised with optax and verified by re-simulating a fresh sample.
 """
+
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -31,14 +32,14 @@ DESIGN_CONFIG = SolverConfig(n_elements=5, dt=1e-3, record_every=10, slack="off"
 
 
 class XiTolerance(NamedTuple):
-    """Result of :func:`max_tolerable_xi`.
+    """Result of `max_tolerable_xi`.
 
     xi: largest radius-error coefficient of rope 2 [-] (None when even xi = 0 violates the
     limit); feasible: whether the limit can be met; imbalance_at_zero [-]; iterations;
     history: list of (xi, smooth imbalance) evaluated; message: a sentence for people.
     """
 
-    xi: Optional[float]
+    xi: float | None
     feasible: bool
     imbalance_at_zero: float
     iterations: int
@@ -49,13 +50,22 @@ class XiTolerance(NamedTuple):
 def radius_error_deviation(xi, kappa_s, k: int) -> DriveDeviation:
     """The paper's drum deviation with radius error ``xi`` on the radius-error rope, round drums
     of out-of-roundness ``kappa_s`` with lobes n_i = i and alpha = 0."""
-    return DriveDeviation(kappa_s=kappa_s, lobes=jnp.arange(1, k + 1, dtype=jnp.float64), alpha=0.0,
-                          xi=radius_error_vector(xi, k))
+    return DriveDeviation(
+        kappa_s=kappa_s, lobes=jnp.arange(1, k + 1, dtype=jnp.float64), alpha=0.0, xi=radius_error_vector(xi, k)
+    )
 
 
-def max_tolerable_xi(limit: float = 0.10, kappa_s: float = 0.0, params: HoistParams | None = None,
-                     profile=None, config: SolverConfig = DESIGN_CONFIG, settle: float = metrics.SETTLE,
-                     xi_max: float = 0.01, rtol: float = 1e-4, max_iter: int = 30) -> XiTolerance:
+def max_tolerable_xi(
+    limit: float = 0.10,
+    kappa_s: float = 0.0,
+    params: HoistParams | None = None,
+    profile=None,
+    config: SolverConfig = DESIGN_CONFIG,
+    settle: float = metrics.SETTLE,
+    xi_max: float = 0.01,
+    rtol: float = 1e-4,
+    max_iter: int = 30,
+) -> XiTolerance:
     """Largest xi (rope 2) whose peak tension imbalance stays within ``limit`` [-].
 
     Safeguarded Newton on f(xi) = smooth imbalance(xi) - limit: Newton steps from exact
@@ -80,10 +90,16 @@ def max_tolerable_xi(limit: float = 0.10, kappa_s: float = 0.0, params: HoistPar
     f0, s0 = value_and_slope(0.0)
     history = [(0.0, f0 + limit)]
     if f0 > 0:
-        return XiTolerance(None, False, f0 + limit, 1, history,
-                           f"even xi = 0 gives a peak imbalance of {100 * (f0 + limit):.1f} % > {100 * limit:.1f} %: "
-                           "the out-of-roundness alone violates the limit; allocate tolerances jointly "
-                           "(jaxhoist.design.allocate_tolerances)")
+        return XiTolerance(
+            None,
+            False,
+            f0 + limit,
+            1,
+            history,
+            f"even xi = 0 gives a peak imbalance of {100 * (f0 + limit):.1f} % > {100 * limit:.1f} %: "
+            "the out-of-roundness alone violates the limit; allocate tolerances jointly "
+            "(jaxhoist.design.allocate_tolerances)",
+        )
     lo, hi, f_hi = 0.0, None, None
     xi, fx, sx = 0.0, f0, s0
     for it in range(1, max_iter + 1):
@@ -100,24 +116,36 @@ def max_tolerable_xi(limit: float = 0.10, kappa_s: float = 0.0, params: HoistPar
         if fx <= 0:
             lo = xi
         else:
-            hi, f_hi = xi, fx
+            hi = xi
         if hi is None and xi >= xi_max and fx <= 0:
-            return XiTolerance(xi_max, True, f0 + limit, it, history,
-                               f"the imbalance stays below {100 * limit:.1f} % up to xi_max = {xi_max:g}")
+            return XiTolerance(
+                xi_max,
+                True,
+                f0 + limit,
+                it,
+                history,
+                f"the imbalance stays below {100 * limit:.1f} % up to xi_max = {xi_max:g}",
+            )
         width = (hi - lo) if hi is not None else math.inf
         if abs(fx) < rtol * limit or width < rtol * max(xi, 1e-12) or abs(xi - prev) < rtol * max(xi, 1e-12):
             break
-    return XiTolerance(float(xi), True, f0 + limit, it, history,
-                       f"xi <= {xi:.4g} keeps the peak imbalance within {100 * limit:.1f} % "
-                       f"(radius error of {1e3 * xi * float(params.R):.2f} mm on R = {float(params.R):g} m)")
+    return XiTolerance(
+        float(xi),
+        True,
+        f0 + limit,
+        it,
+        history,
+        f"xi <= {xi:.4g} keeps the peak imbalance within {100 * limit:.1f} % "
+        f"(radius error of {1e3 * xi * float(params.R):.2f} mm on R = {float(params.R):g} m)",
+    )
 
 
 class ToleranceAllocation(NamedTuple):
-    """Result of :func:`allocate_tolerances`.
+    """Result of `allocate_tolerances`.
 
     Attributes:
         t_xi, t_kappa: Tolerances [-] (xi_i ~ U(-t_xi, t_xi), kappa_i ~ U(0, t_kappa)); in a drum
-            maker's units see :func:`jaxhoist.metrics.tolerance_units`.
+            maker's units see `jaxhoist.metrics.tolerance_units`.
         cost: c_xi / t_xi + c_kappa / t_kappa.
         p95: 95th percentile of the imbalance over the design sample at the optimum [-].
         limit: The imbalance limit [-].
@@ -139,12 +167,12 @@ class ToleranceAllocation(NamedTuple):
     p95: float
     limit: float
     fresh_p95: float
-    verify_p95: Optional[float]
-    verify_max_abs_error: Optional[float]
+    verify_p95: float | None
+    verify_max_abs_error: float | None
     history: list
-    p95_bound: Optional[float] = None
-    confidence: Optional[float] = None
-    bound_rank: Optional[int] = None
+    p95_bound: float | None = None
+    confidence: float | None = None
+    bound_rank: int | None = None
 
 
 def _basis_deviations(k: int):
@@ -176,7 +204,7 @@ def superpose(basis, xi, kappa, alpha):
     T = basis.tension_bottom  # (3k+1, steps, k)
     k = xi.shape[-1]
     T0 = T[0]
-    dxi, dc, ds = T[1:k + 1] - T0, T[k + 1:2 * k + 1] - T0, T[2 * k + 1:] - T0
+    dxi, dc, ds = T[1 : k + 1] - T0, T[k + 1 : 2 * k + 1] - T0, T[2 * k + 1 :] - T0
     coef = (xi, kappa * jnp.cos(alpha), kappa * jnp.sin(alpha))
     return T0 + sum(jnp.einsum("si,itr->str", c, d) for c, d in zip(coef, (dxi, dc, ds)))
 
@@ -190,19 +218,22 @@ def uniform_draws(key, samples: int, k: int):
     """Reparameterised drum draws ``(u, v, alpha)``, each ``(samples, k)``: u ~ U(-1, 1) scales the
     radius tolerance, v ~ U(0, 1) the roundness tolerance, alpha ~ U(0, 2 pi) the phase."""
     ku, kv, ka = jax.random.split(key, 3)
-    return (jax.random.uniform(ku, (samples, k), minval=-1.0, maxval=1.0),
-            jax.random.uniform(kv, (samples, k)), jax.random.uniform(ka, (samples, k), maxval=2 * jnp.pi))
+    return (
+        jax.random.uniform(ku, (samples, k), minval=-1.0, maxval=1.0),
+        jax.random.uniform(kv, (samples, k)),
+        jax.random.uniform(ka, (samples, k), maxval=2 * jnp.pi),
+    )
 
 
 def sample_p95(basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, q=0.95, rank=None):
     """95th percentile of the imbalance over reparameterised drum draws (differentiable).
 
     Args:
-        basis: :func:`basis_responses`. t_xi, t_kappa: Tolerances [-]. draws: :func:`uniform_draws`.
+        basis: `basis_responses`. t_xi, t_kappa: Tolerances [-]. draws: `uniform_draws`.
         settle: Settling time [s]. smooth: Smooth maximum over time (differentiable).
         q: The quantile.
         rank: When given, return the ``rank``-th smallest imbalance instead of the sample
-            quantile (an order-statistics bound, :func:`bound_rank`).
+            quantile (an order-statistics bound, `bound_rank`).
 
     Returns:
         ``(quantile or bound, imbalances (S,))``.
@@ -233,20 +264,33 @@ def bound_rank(n: int, q: float = 0.95, confidence: float = 0.95) -> int:
         if cdf >= confidence:
             return j + 1
     need = math.ceil(math.log(1.0 - confidence) / math.log(q))
-    raise ValueError(f"samples = {n} cannot bound the {100 * q:g} % quantile with {100 * confidence:g} % confidence; "
-                     f"use samples >= {need} (or confidence=None to constrain the sample quantile itself)")
+    raise ValueError(
+        f"samples = {n} cannot bound the {100 * q:g} % quantile with {100 * confidence:g} % confidence; "
+        f"use samples >= {need} (or confidence=None to constrain the sample quantile itself)"
+    )
 
 
-def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float = 1.0, samples: int = 64,
-                        params: HoistParams | None = None, profile=None, config: SolverConfig = DESIGN_CONFIG,
-                        seed: int = 0, steps: int = 300, learning_rate: float = 0.05, verify: int = 16,
-                        settle: float = metrics.SETTLE, progress: bool = False,
-                        confidence: float | None = 0.95) -> ToleranceAllocation:
+def allocate_tolerances(
+    limit: float = 0.10,
+    c_xi: float = 1.0,
+    c_kappa: float = 1.0,
+    samples: int = 64,
+    params: HoistParams | None = None,
+    profile=None,
+    config: SolverConfig = DESIGN_CONFIG,
+    seed: int = 0,
+    steps: int = 300,
+    learning_rate: float = 0.05,
+    verify: int = 16,
+    settle: float = metrics.SETTLE,
+    progress: bool = False,
+    confidence: float | None = 0.95,
+) -> ToleranceAllocation:
     """Tolerances (t_xi, t_kappa) minimising c_xi / t_xi + c_kappa / t_kappa subject to a
     bound on the P95 of the imbalance over ``samples`` fixed reparameterised drums.
 
     With ``confidence`` (default 0.95) the constrained value is a distribution-free upper
-    confidence bound on the P95 (an order statistic, :func:`bound_rank`): the P95 of the
+    confidence bound on the P95 (an order statistic, `bound_rank`): the P95 of the
     drums a manufacturer makes stays within ``limit`` with that confidence, which the sample
     P95 alone does not promise (a design driven to P95 = limit on 64 drums gives about 10.5 %
     on a fresh sample 16x larger). ``confidence=None`` constrains the sample P95 itself.
@@ -281,7 +325,7 @@ def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float =
     g_xi = float(sample_p95(basis, 1e-4, 1e-12, draws, settle, rank=rank)[0]) / 1e-4
     g_ka = float(sample_p95(basis, 1e-12, 1e-4, draws, settle, rank=rank)[0]) / 1e-4
     log_t = jnp.log(jnp.array([0.5 * limit / g_xi, 0.5 * limit / g_ka]))
-    cost = lambda lt: c_xi / jnp.exp(lt[0]) + c_kappa / jnp.exp(lt[1])  # noqa: E731
+    cost = lambda lt: c_xi / jnp.exp(lt[0]) + c_kappa / jnp.exp(lt[1])
     cost0 = float(cost(log_t))
 
     opt = optax.adam(learning_rate)
@@ -292,6 +336,7 @@ def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float =
         def loss(lt):
             viol = jax.nn.relu(p95(lt) / limit - 1.0)
             return cost(lt) / cost0 + mu * viol**2
+
         g = jax.grad(loss)(log_t)
         upd, state = opt.update(g, state)
         return optax.apply_updates(log_t, upd), state
@@ -322,12 +367,28 @@ def allocate_tolerances(limit: float = 0.10, c_xi: float = 1.0, c_kappa: float =
     if verify:
         vd = uniform_draws(jax.random.PRNGKey(seed + 1), verify, k)
         u, v, a = vd
-        devs = DriveDeviation(kappa_s=t_kappa * v, lobes=jnp.broadcast_to(jnp.arange(1, k + 1, dtype=jnp.float64), v.shape),
-                              alpha=a, xi=t_xi * u)
+        devs = DriveDeviation(
+            kappa_s=t_kappa * v,
+            lobes=jnp.broadcast_to(jnp.arange(1, k + 1, dtype=jnp.float64), v.shape),
+            alpha=a,
+            xi=t_xi * u,
+        )
         res = sweep(params, profile, devs, config.replace(slack="hard"), progress=progress)
         imb_sim = np.asarray(metrics.tension_imbalance(res, settle=settle))
         imb_sup = np.asarray(sample_p95(basis, t_xi, t_kappa, vd, settle, smooth=False)[1])
         v_p95 = float(np.quantile(imb_sim, 0.95))
         v_err = float(np.abs(imb_sim - imb_sup).max())
-    return ToleranceAllocation(t_xi, t_kappa, float(cost(log_t)), p, limit, fresh_p95, v_p95, v_err, history,
-                               None if rank is None else bound, confidence, rank)
+    return ToleranceAllocation(
+        t_xi,
+        t_kappa,
+        float(cost(log_t)),
+        p,
+        limit,
+        fresh_p95,
+        v_p95,
+        v_err,
+        history,
+        None if rank is None else bound,
+        confidence,
+        rank,
+    )

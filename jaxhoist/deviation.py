@@ -1,4 +1,5 @@
 """Drive deviation at the upper rope ends (eq. 25; docs/model.md, "Drive deviation")."""
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -6,7 +7,7 @@ import numpy as np
 
 from ._pytree import Leaf, as_float, check, pytree_dataclass, set_field
 
-#: The fields of :class:`DriveDeviation`, in pytree order.
+#: The fields of `DriveDeviation`, in pytree order.
 FIELDS = ("kappa_s", "lobes", "alpha", "xi")
 
 
@@ -19,7 +20,7 @@ class DriveDeviation:
     kappa_s [-] out-of-roundness amplitude relative to R, lobes n_i [-] (integers >= 0),
     alpha [rad] phase, xi [-] radius-error coefficient. Each is a scalar (all ropes) or a
     ``(k,)`` array (one value per rope); they are broadcast against the number of ropes at
-    simulation time. Only a 2-d field ``(B, k)`` describes B designs for :func:`jaxhoist.sweep`
+    simulation time. Only a 2-d field ``(B, k)`` describes B designs for `jaxhoist.sweep`
     (a 1-d field is always per rope, never a batch).
     """
 
@@ -42,7 +43,7 @@ class DriveDeviation:
     @classmethod
     def paper(cls, xi: float = 0.001, kappa_s: float = 1e-3, n_ropes: int = 2) -> DriveDeviation:
         """The paper's case: out-of-roundness ``kappa_s`` on all drums, lobes n_i = i, alpha = 0,
-        and radius error ``xi`` on the rope of :func:`radius_error_rope` (rope 2; rope 1 of a
+        and radius error ``xi`` on the rope of `radius_error_rope` (rope 2; rope 1 of a
         single-rope hoist). Every field has the per-rope shape ``(n_ropes,)``, so that
         ``jax.vmap`` over it gives ``(B, n_ropes)`` batches."""
         k = n_ropes
@@ -100,15 +101,13 @@ def check_values(dev: DriveDeviation) -> None:
 
 def radius_error_rope(n_ropes: int) -> int:
     """Index of the rope that carries the paper's radius error: rope 2 (index 1), or rope 1 of a
-    single-rope hoist. The one rule used by :meth:`DriveDeviation.paper`, the design tools and
+    single-rope hoist. The one rule used by `DriveDeviation.paper`, the design tools and
     the CLI."""
     return 1 if n_ropes > 1 else 0
 
 
 def radius_error_vector(xi, n_ropes: int) -> jnp.ndarray:
-    """``(n_ropes,)`` radius-error coefficients: ``xi`` on :func:`radius_error_rope`, 0 elsewhere."""
-    return jnp.zeros((n_ropes,), dtype=jnp.float64).at[radius_error_rope(n_ropes)].set(
-        jnp.asarray(xi, dtype=jnp.float64)
+    """``(n_ropes,)`` radius-error coefficients: ``xi`` on `radius_error_rope`, 0 elsewhere."""
+    return (
+        jnp.zeros((n_ropes,), dtype=jnp.float64).at[radius_error_rope(n_ropes)].set(jnp.asarray(xi, dtype=jnp.float64))
     )
-
-

@@ -25,6 +25,7 @@ MIN_PHASE = 1e-6
 #: Most steps whose plans (:func:`jaxhoist.stepping.plan`) are computed together: a record's
 #: ``record_every`` steps, or the largest divisor of it not above this (bounded memory).
 import os as _os
+
 PLAN_GROUP_MAX = int(_os.environ.get("JH_GROUP", "50"))
 
 
@@ -53,8 +54,9 @@ def start_impl(params, profile, dev, cfg: SolverConfig):
 start = jax.jit(start_impl, static_argnames=("cfg",))
 
 
-def advance_impl(params, profile, dev, cfg: SolverConfig, state, n_records: int, first=0, batch_axis=None,
-                 shared: bool = False):
+def advance_impl(
+    params, profile, dev, cfg: SolverConfig, state, n_records: int, first=0, batch_axis=None, shared: bool = False
+):
     """Advance ``n_records`` recording intervals from record index ``first``.
 
     Nested, checkpointed scans: segments of ~sqrt(n_records) records (:func:`segment_plan`),
@@ -80,6 +82,7 @@ def advance_impl(params, profile, dev, cfg: SolverConfig, state, n_records: int,
 
     def over_steps(body, carry, r):
         """Scan ``body(carry, (i, plan_i))`` over the ``every`` steps of record ``r``."""
+
         def one_group(c, g):
             i0 = r * every + g * group
             return jax.lax.scan(body, c, (i0 + jnp.arange(group), planned(i0)))

@@ -10,6 +10,7 @@ fractions of l(t), so its shape functions depend on time at fixed x (N_t, N_tx, 
 Every integrand is a polynomial of degree <= 4 in the local coordinate s, so the 3-point
 Gauss-Legendre rule used here is exact.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -82,9 +83,21 @@ def _integrands(s, j, length, velocity, acceleration, n) -> dict:
     """The integrands of the quadrature integrals at local coordinate s, by integral name."""
     N, Nx, Nxx, Nt, Ntx, Ntt, x = _fields(s, j, length, velocity, acceleration, n)
     o = jnp.outer
-    return {"A1": o(N, N), "A2": o(Nx, N), "A3": o(N, Nt), "A4": o(Nx, Nx), "A5": o(Nx, Nt), "A6": o(N, Ntt),
-            "A7": o(N, Ntx), "A8": N, "A9": Nx, "A14": o(N, Nxx), "A15": x * Nx, "A16": o(Nx, Ntx),
-            "A17": o(Nx, Nxx)}
+    return {
+        "A1": o(N, N),
+        "A2": o(Nx, N),
+        "A3": o(N, Nt),
+        "A4": o(Nx, Nx),
+        "A5": o(Nx, Nt),
+        "A6": o(N, Ntt),
+        "A7": o(N, Ntx),
+        "A8": N,
+        "A9": Nx,
+        "A14": o(N, Nxx),
+        "A15": x * Nx,
+        "A16": o(Nx, Ntx),
+        "A17": o(Nx, Nxx),
+    }
 
 
 def element_integrals(j, length, velocity, acceleration, n: int, order: int = 3) -> Integrals:
@@ -120,8 +133,9 @@ def _block(uu, uth, thu, thth):
     return jnp.block([[uu, uth], [thu, thth]])
 
 
-def element_matrices(A: Integrals, delta, rope, length, velocity, acceleration, m_c, g, n_ropes,
-                     formulation: str = "paper") -> ElementMatrices:
+def element_matrices(
+    A: Integrals, delta, rope, length, velocity, acceleration, m_c, g, n_ropes, formulation: str = "paper"
+) -> ElementMatrices:
     """Element matrices of one rope and one element in ``formulation`` ("paper" or "consistent").
 
     Linear in the integrals ``A``: given integrals already assembled over a rope's nodes
@@ -155,8 +169,7 @@ def _paper_matrices(A, delta, rope, length, velocity, acceleration, m_c, g, n_ro
     A2T = A.A2.T
     # Kinetic parts shared by the longitudinal (rho) and torsional (J) blocks.
     c_kin = 2 * A.A3 + 2 * v * A2T - v * A.A2 + delta * v * A.A11
-    k_kin = (A.A6 + 2 * v * A.A7 + a * A2T + v**2 * A.A14 - v**2 * A.A4 - v * A.A5
-             + delta * (v * A.A12 + v**2 * A.A13))
+    k_kin = A.A6 + 2 * v * A.A7 + a * A2T + v**2 * A.A14 - v**2 * A.A4 - v * A.A5 + delta * (v * A.A12 + v**2 * A.A13)
     f_u, f_th = _static_loads(A, rho, l, a, m_c, g, n_ropes, Qc, Qa)
     f_u = f_u + rho * v**2 * A.A9 - delta * rho * v**2 * A.A10
 
@@ -207,8 +220,9 @@ def _assembled(rho, J, A, damping, stiffness, f_u, f_th):
     return ElementMatrices(_block(m_u, z, z, J * A.A1), damping, stiffness, jnp.concatenate([f_u, f_th]))
 
 
-def rope_element_matrices(params, length, velocity, acceleration, n: int,
-                          formulation: str = "paper") -> ElementMatrices:
+def rope_element_matrices(
+    params, length, velocity, acceleration, n: int, formulation: str = "paper"
+) -> ElementMatrices:
     """Element matrices of every rope and element: fields of shape ``(k, n, 6, 6)`` / ``(k, n, 6)``.
 
     The integrals are shared by all ropes; the matrices are vmapped over elements and ropes.
@@ -220,8 +234,10 @@ def rope_element_matrices(params, length, velocity, acceleration, n: int,
     ropes = {name: getattr(params, name) for name in ROPE_FIELDS}
 
     def one(rope):
-        return jax.vmap(lambda Aj, dj: element_matrices(Aj, dj, rope, length, velocity, acceleration,
-                                                        params.m_c, params.g, params.n_ropes,
-                                                        formulation))(A, delta)
+        return jax.vmap(
+            lambda Aj, dj: element_matrices(
+                Aj, dj, rope, length, velocity, acceleration, params.m_c, params.g, params.n_ropes, formulation
+            )
+        )(A, delta)
 
     return jax.vmap(one)(ropes)

@@ -1,4 +1,5 @@
 """Emergency stop: a profile followed until the brake acts, then a constant deceleration to rest."""
+
 from __future__ import annotations
 
 from typing import Any
@@ -35,8 +36,10 @@ class EmergencyStop:
 
     def __post_init__(self):
         if not is_profile(self.base):
-            raise ValueError(f"base = {type(self.base).__name__} is not a motion profile; it must have "
-                             "kinematics, jump_times, duration, start_length and to_dict")
+            raise ValueError(
+                f"base = {type(self.base).__name__} is not a motion profile; it must have "
+                "kinematics, jump_times, duration, start_length and to_dict"
+            )
         scalar_field(self, "t_trip", ">= 0", lambda x: x >= 0)
         scalar_field(self, "deceleration", "> 0", lambda x: x > 0)
         scalar_field(self, "delay", ">= 0", lambda x: x >= 0)
@@ -45,8 +48,10 @@ class EmergencyStop:
                 t_end = float(self.base.duration)
             t_b = float(self.t_trip + self.delay)
             if not t_b < t_end:
-                raise ValueError(f"t_trip = {float(self.t_trip):g} s is out of range; t_trip + delay = {t_b:g} s "
-                                 f"must be < base.duration = {t_end:g} s")
+                raise ValueError(
+                    f"t_trip = {float(self.t_trip):g} s is out of range; t_trip + delay = {t_b:g} s "
+                    f"must be < base.duration = {t_end:g} s"
+                )
 
     @property
     def l0(self) -> jnp.ndarray:
@@ -114,5 +119,10 @@ class EmergencyStop:
 
     def to_dict(self) -> dict:
         """Plain-JSON description: ``kind`` = ``"emergency-stop"``, the base's dictionary under ``base``."""
-        return {"kind": "emergency-stop", "base": self.base.to_dict(), "t_trip": float(self.t_trip),
-                "deceleration": float(self.deceleration), "delay": float(self.delay)}
+        return {
+            "kind": "emergency-stop",
+            "base": self.base.to_dict(),
+            "t_trip": float(self.t_trip),
+            "deceleration": float(self.deceleration),
+            "delay": float(self.delay),
+        }

@@ -11,6 +11,7 @@ Values are written with ``repr`` precision, so reading them back reproduces ever
 Writers: the functions that write a file accept ``writer(path, content)`` (content ``str`` or
 ``bytes``), e.g. an atomic writer; by default the file is written with a plain ``open()``.
 """
+
 from __future__ import annotations
 
 import io
@@ -47,8 +48,22 @@ SERIES_FIELDS = {
 #: Conveyance degrees of freedom and the units of (displacement, acceleration).
 DOFS = (("u_c", "m", "m/s^2"), ("theta_c", "rad", "rad/s^2"), ("phi_c", "rad", "rad/s^2"))
 _BOOL = ("slack", "valid")
-_ORDER = ("t", "length", "tension_bottom", "tension_top", "torque_top", "torque_bottom", "conveyance_disp",
-          "conveyance_acc", "slack", "mask", "deviation", "constraint_residual", "valid", "equaliser_stroke")
+_ORDER = (
+    "t",
+    "length",
+    "tension_bottom",
+    "tension_top",
+    "torque_top",
+    "torque_bottom",
+    "conveyance_disp",
+    "conveyance_acc",
+    "slack",
+    "mask",
+    "deviation",
+    "constraint_residual",
+    "valid",
+    "equaliser_stroke",
+)
 
 
 def _suffix(unit: str) -> str:
@@ -61,8 +76,10 @@ def _fields(res) -> dict:
         raise TypeError(f"expected a jaxhoist Result, got {type(res).__name__}")
     t = np.asarray(res.t)
     if t.ndim != 1:
-        raise ValueError(f"export takes a single run, but res.t has shape {t.shape}: index the batch first, "
-                         "e.g. jax.tree_util.tree_map(lambda x: x[0], res)")
+        raise ValueError(
+            f"export takes a single run, but res.t has shape {t.shape}: index the batch first, "
+            "e.g. jax.tree_util.tree_map(lambda x: x[0], res)"
+        )
     out = {name: np.asarray(getattr(res, name)) for name in res._fields if getattr(res, name) is not None}
     rank = {name: i for i, name in enumerate(_ORDER)}
     return {name: out[name] for name in sorted(out, key=lambda n: rank.get(n, len(rank)))}
@@ -70,13 +87,16 @@ def _fields(res) -> dict:
 
 def _columns(name: str, arr: np.ndarray, units: bool) -> list[tuple[str, np.ndarray]]:
     """(column name, values) of one field."""
+
     def named(base, unit):
         return f"{base}_{_suffix(unit)}" if units and unit else base
 
     if name in ("conveyance_disp", "conveyance_acc"):
         acc = name == "conveyance_acc"
-        return [(named(dof + ("_acc" if acc else ""), u_acc if acc else u), arr[:, j])
-                for j, (dof, u, u_acc) in enumerate(DOFS)]
+        return [
+            (named(dof + ("_acc" if acc else ""), u_acc if acc else u), arr[:, j])
+            for j, (dof, u, u_acc) in enumerate(DOFS)
+        ]
     if arr.ndim == 1:
         return [(named(name, SERIES_FIELDS.get(name, ("",))[0]), arr)]
     if arr.ndim == 2:
@@ -144,7 +164,7 @@ def _expected(k: int, units: bool, extra: tuple[str, ...]) -> dict:
 
 
 def from_csv(path_or_buffer: Any, *, with_units: bool = False) -> Any:
-    """Read a CSV written by :func:`to_csv` back into arrays, keyed like the ``Result`` fields.
+    """Read a CSV written by `to_csv` back into arrays, keyed like the ``Result`` fields.
 
     ``Result(**from_csv(path))`` rebuilds the result. Bool fields come back as bool.
     ``with_units=True`` also returns ``{field: units}`` (from the header; "" when written without units).
@@ -162,8 +182,11 @@ def from_csv(path_or_buffer: Any, *, with_units: bool = False) -> Any:
     expected = _expected(k, units, extra)
     missing = [n for n in expected if n not in names]
     if missing or len(set(names)) != len(names):
-        raise ValueError(f"not a CSV written by jaxhoist.export.to_csv ({k} ropes): missing columns {missing}"
-                         if missing else "repeated column names")
+        raise ValueError(
+            f"not a CSV written by jaxhoist.export.to_csv ({k} ropes): missing columns {missing}"
+            if missing
+            else "repeated column names"
+        )
     data = np.loadtxt(io.StringIO(body), delimiter=",", dtype=np.float64, ndmin=2)
     if data.shape[1] != len(names):
         raise ValueError(f"{data.shape[1]} values per row but {len(names)} column names")
@@ -198,8 +221,10 @@ def _xarray():
     try:
         import xarray
     except ImportError as exc:
-        raise ImportError("jaxhoist.export.to_xarray needs xarray: install the optional extra "
-                          "(pip install 'jaxhoist[xarray]') or pip install xarray netCDF4") from exc
+        raise ImportError(
+            "jaxhoist.export.to_xarray needs xarray: install the optional extra "
+            "(pip install 'jaxhoist[xarray]') or pip install xarray netCDF4"
+        ) from exc
     return xarray
 
 
@@ -217,16 +242,22 @@ def to_xarray(res: Result, case: dict | None = None) -> Any:
     coords = {
         "time": ("time", fields.pop("t"), {"units": "s", "long_name": "time"}),
         "rope": ("rope", np.arange(1, k + 1), {"units": "1", "long_name": "rope number"}),
-        "conveyance_dof": ("conveyance_dof", [d[0] for d in DOFS],
-                           {"units": "1", "long_name": "conveyance degree of freedom"}),
+        "conveyance_dof": (
+            "conveyance_dof",
+            [d[0] for d in DOFS],
+            {"units": "1", "long_name": "conveyance degree of freedom"},
+        ),
         "dof_units": ("conveyance_dof", [d[1] for d in DOFS], {"units": "1", "long_name": "units of the dof"}),
     }
     data: dict[str, tuple] = {}
     for name, arr in fields.items():
         if name in ("conveyance_disp", "conveyance_acc"):
             what = "acceleration" if name == "conveyance_acc" else "displacement (dynamic)"
-            data[name] = (("time", "conveyance_dof"), arr, {"units": _units_attr(name),
-                                                            "long_name": f"conveyance {what}"})
+            data[name] = (
+                ("time", "conveyance_dof"),
+                arr,
+                {"units": _units_attr(name), "long_name": f"conveyance {what}"},
+            )
         elif arr.ndim == 2:
             unit, desc = ROPE_FIELDS.get(name, ("", "1", name))[1:]
             data[name] = (("time", "rope"), arr, {"units": unit, "long_name": desc})
@@ -237,9 +268,10 @@ def to_xarray(res: Result, case: dict | None = None) -> Any:
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-def to_netcdf(res: Result, path: Any, case: dict | None = None, *, writer: Any = None,
-              engine: str | None = None) -> Any:
-    """Write :func:`to_xarray` of a single run to a netCDF file.
+def to_netcdf(
+    res: Result, path: Any, case: dict | None = None, *, writer: Any = None, engine: str | None = None
+) -> Any:
+    """Write `to_xarray` of a single run to a netCDF file.
 
     ``engine``: an xarray netCDF engine ("netcdf4", "scipy", ...; default: xarray's choice).
     ``writer(path, data: bytes)``: used instead of writing the file directly (the dataset is

@@ -1,11 +1,12 @@
-"""Safe output: validate every output before any work (:func:`check_outputs`, :func:`prepare_output_dir`, from
-:mod:`jaxhoist.outputs`, re-exported here), then write each through one atomic writer (:func:`write_atomic`): an
+"""Safe output: validate every output before any work (`check_outputs`, `prepare_output_dir`, from
+`jaxhoist.outputs`, re-exported here), then write each through one atomic writer (`write_atomic`): an
 exclusively created temporary file (random name, ``O_EXCL``, never through a symbolic link) in the destination
 directory, placed by ``os.link`` (fails if the name exists: racing writers never replace each other) or, with
 ``overwrite``, ``os.replace`` (a symbolic link at the destination is replaced, not followed). Modes follow the
 umask; errors, SIGTERM and SIGINT leave no temporary file. Every error is one line naming the path (and the
 option) and a ``ValueError`` or ``OSError`` subclass.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -39,9 +40,23 @@ from .outputs import (
     validate_output,
 )
 
-__all__ = ["CorruptOutputError", "OutputError", "OutputExistsError", "check_outputs", "check_writable",
-           "figure_format", "load_npz_meta", "make_output_dir", "prepare_output_dir", "save_csv", "save_figure",
-           "save_json", "save_npz", "save_text", "write_atomic"]
+__all__ = [
+    "CorruptOutputError",
+    "OutputError",
+    "OutputExistsError",
+    "check_outputs",
+    "check_writable",
+    "figure_format",
+    "load_npz_meta",
+    "make_output_dir",
+    "prepare_output_dir",
+    "save_csv",
+    "save_figure",
+    "save_json",
+    "save_npz",
+    "save_text",
+    "write_atomic",
+]
 _NO_HARDLINKS = {errno.EPERM, errno.EXDEV, errno.ENOTSUP, errno.EOPNOTSUPP, errno.ENOSYS}
 _SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGINT", "SIGHUP") if hasattr(signal, n))
 _UMASK_LOCK = threading.Lock()
@@ -92,6 +107,7 @@ def _guard_signals(state: dict) -> Callable[[], None]:
     def restore() -> None:
         for sig, prev in previous.items():
             signal.signal(sig, prev)
+
     return restore
 
 
@@ -135,7 +151,7 @@ def write_atomic(path: PathLike, write: Callable[[BinaryIO], object], overwrite:
     Raises:
         OutputExistsError: the file exists (or another writer placed it meanwhile) and ``overwrite`` is false.
         OutputError: writing failed (e.g. ``No space left on device``). ValueError, OSError: an invalid path (see
-            :func:`check_outputs`). Other exceptions from ``write`` propagate; no temporary file is left.
+            `check_outputs`). Other exceptions from ``write`` propagate; no temporary file is left.
     """
     dest = validate_output(None, path, overwrite, probe=False)
     state: dict[str, str | None] = {"tmp": None}
@@ -168,8 +184,10 @@ def write_atomic(path: PathLike, write: Callable[[BinaryIO], object], overwrite:
 def _jsonable(obj: Any, where: str = "", finite: bool = True) -> Any:
     """``obj`` with NumPy scalars and arrays as Python values; non-finite floats raise when ``finite``."""
     if isinstance(obj, dict):
-        return {(k.item() if isinstance(k, np.generic) else k): _jsonable(v, f"{where}[{k!r}]", finite)
-                for k, v in obj.items()}
+        return {
+            (k.item() if isinstance(k, np.generic) else k): _jsonable(v, f"{where}[{k!r}]", finite)
+            for k, v in obj.items()
+        }
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v, f"{where}[{i}]", finite) for i, v in enumerate(obj)]
     if isinstance(obj, (np.ndarray, np.generic)):
@@ -180,17 +198,17 @@ def _jsonable(obj: Any, where: str = "", finite: bool = True) -> Any:
 
 
 def save_text(path: PathLike, text: str, overwrite: bool = False) -> Path:
-    """Write ``text`` (UTF-8) with :func:`write_atomic` (same arguments, return value and errors)."""
+    """Write ``text`` (UTF-8) with `write_atomic` (same arguments, return value and errors)."""
     data = text.encode("utf-8")
     return write_atomic(path, lambda fh: fh.write(data), overwrite)
 
 
 def save_json(path: PathLike, obj: Any, overwrite: bool = False) -> Path:
-    """Write ``obj`` as JSON (indent 2; NumPy scalars and arrays converted) with :func:`write_atomic`.
+    """Write ``obj`` as JSON (indent 2; NumPy scalars and arrays converted) with `write_atomic`.
 
     Raises:
         ValueError: ``obj`` holds NaN or infinity (not JSON) or a value JSON cannot represent; and as
-            :func:`write_atomic`.
+            `write_atomic`.
     """
     try:
         text = json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n"
@@ -200,19 +218,21 @@ def save_json(path: PathLike, obj: Any, overwrite: bool = False) -> Path:
 
 
 def save_csv(path: PathLike, header: Sequence[str], columns: Any, overwrite: bool = False) -> Path:
-    """Write equal-length columns as CSV (a header row, floats in round-trip precision) with :func:`write_atomic`.
+    """Write equal-length columns as CSV (a header row, floats in round-trip precision) with `write_atomic`.
 
     Args:
         header: one name per column.
         columns: 2-D array-like, one entry per column: shape ``(len(header), n_rows)``.
 
     Raises:
-        ValueError: columns do not match the header or are not 1-D of one length; and as :func:`write_atomic`.
+        ValueError: columns do not match the header or are not 1-D of one length; and as `write_atomic`.
     """
     cols = [np.asarray(c) for c in columns]
     if not cols or len(cols) != len(header) or any(c.ndim != 1 or len(c) != len(cols[0]) for c in cols):
-        raise ValueError(f"cannot write {os.fspath(path)!r}: need {len(header)} 1-D columns of one length "
-                         f"(got shapes {[c.shape for c in cols]})")
+        raise ValueError(
+            f"cannot write {os.fspath(path)!r}: need {len(header)} 1-D columns of one length "
+            f"(got shapes {[c.shape for c in cols]})"
+        )
     buf = stdio.StringIO()
     out = csv.writer(buf, lineterminator="\n")
     out.writerow(header)
@@ -231,31 +251,32 @@ def figure_format(path: PathLike, fig: Any = None) -> str:
     fmt = Path(os.fspath(path)).suffix[1:].lower()
     supported = (fig.canvas if fig is not None else FigureCanvasBase).get_supported_filetypes()
     if fmt not in supported:
-        raise ValueError(f"{os.fspath(path)!r}: figure format {fmt or '(no suffix)'!r} is not one of "
-                         f"{', '.join(sorted(supported))}")
+        raise ValueError(
+            f"{os.fspath(path)!r}: figure format {fmt or '(no suffix)'!r} is not one of {', '.join(sorted(supported))}"
+        )
     return fmt
 
 
 def save_figure(path: PathLike, fig: Any, overwrite: bool = False, dpi: float = 110) -> Path:
-    """Save a Matplotlib figure, in the format named by the suffix, with :func:`write_atomic`.
+    """Save a Matplotlib figure, in the format named by the suffix, with `write_atomic`.
 
     Raises:
-        ValueError: unknown format (see :func:`figure_format`); and as :func:`write_atomic`.
+        ValueError: unknown format (see `figure_format`); and as `write_atomic`.
     """
     fmt = figure_format(path, fig)
     return write_atomic(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi), overwrite)
 
 
 def save_npz(path: PathLike, arrays: Mapping[str, Any], meta: Mapping[str, Any], overwrite: bool = False) -> Path:
-    """Write ``arrays`` and ``meta`` (JSON under the key ``meta``) to an ``.npz`` file with :func:`write_atomic`.
+    """Write ``arrays`` and ``meta`` (JSON under the key ``meta``) to an ``.npz`` file with `write_atomic`.
 
     Args:
         arrays: name -> numeric array (object arrays are refused: loading them would need pickle).
-        meta: JSON-serialisable metadata (NumPy values converted), read back by :func:`load_npz_meta`.
+        meta: JSON-serialisable metadata (NumPy values converted), read back by `load_npz_meta`.
 
     Raises:
         ValueError: an array is named ``meta`` or holds objects, or ``meta`` is not serialisable; and as
-            :func:`write_atomic`.
+            `write_atomic`.
     """
     payload = {k: np.asarray(v) for k, v in arrays.items()}
     if bad := [k for k, v in payload.items() if k == "meta" or v.dtype == object]:

@@ -29,8 +29,16 @@ from .assembly import Blocks
 from .constraints import ConstraintRows
 from .tridiagonal import CyclicFactor, Level, block_tridiagonal_solve, cyclic_factor, cyclic_solve, gauss_jordan
 
-__all__ = ["DENSE_ROPE_MAX", "KKTFactor", "block_tridiagonal_solve", "factor", "project", "rope_tridiagonal",
-           "solve_factored", "solve_kkt"]
+__all__ = [
+    "DENSE_ROPE_MAX",
+    "KKTFactor",
+    "block_tridiagonal_solve",
+    "factor",
+    "project",
+    "rope_tridiagonal",
+    "solve_factored",
+    "solve_kkt",
+]
 
 #: Up to this many elements per rope, :func:`factor` also forms the explicit inverse of each
 #: reduced rope matrix ``(4n, 4n)``: a solve is then one small matrix product (one kernel, a
@@ -108,7 +116,7 @@ def solve_kkt(A, rhs_dyn, rows: ConstraintRows, refine: int = 0):
     return sol[:D], sol[D:]
 
 
-def factor(A: Blocks, dense: bool = False) -> KKTFactor:
+def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
     """Factor a block-diagonal matrix for :func:`solve_factored` (no LAPACK).
 
     Per rope: the upper-end rows fix u_{i,0} and theta_{i,0}, so those DOFs are eliminated;
@@ -124,6 +132,8 @@ def factor(A: Blocks, dense: bool = False) -> KKTFactor:
         dense: Also form the explicit inverses (about 1.5x the factorisation's cost): worth it
             when one factor serves many right-hand sides (designs sharing parameters), where a
             solve becomes one GEMM across designs.
+        unroll: Unrolled block products (:func:`jaxhoist.tridiagonal.mm`): 3-9x faster, ~6x
+            the program size; for the factorisations of the time loop's common path.
 
     Returns:
         The :class:`KKTFactor` (with the same leading axes). Depends on ``A`` only: shared by
@@ -132,7 +142,7 @@ def factor(A: Blocks, dense: bool = False) -> KKTFactor:
     lead = A.ropes.shape[:-4]
     k, n = A.ropes.shape[-4:-2]
     L, D, U, T0, R0 = _rope_blocks(A.ropes.reshape((-1, n, 6, 6)))  # entries major, batch (F,) = (... k)
-    cf = cyclic_factor(L, D, U)
+    cf = cyclic_factor(L, D, U, unroll)
     F = D.shape[-1]
 
     def normal(x, block_axes):  # (entries..., F) -> (..., k, entries...)
@@ -141,11 +151,11 @@ def factor(A: Blocks, dense: bool = False) -> KKTFactor:
     T0, R0 = normal(T0, 2), normal(R0, 2)
     if dense and n <= DENSE_ROPE_MAX:
         eye = jnp.broadcast_to(jnp.eye(4 * n, dtype=D.dtype).reshape(n, 4, 4 * n, 1), (n, 4, 4 * n, F))
-        inv = normal(cyclic_solve(cf, eye).reshape(4 * n, 4 * n, F), 2)  # (..., k, 4n, 4n)
-        Z = inv[..., 4 * n - 2:].reshape(inv.shape[:-2] + (n, 4, 2))
+        inv = normal(cyclic_solve(cf, eye, unroll).reshape(4 * n, 4 * n, F), 2)  # (..., k, 4n, 4n)
+        Z = inv[..., 4 * n - 2 :].reshape(inv.shape[:-2] + (n, 4, 2))
         return KKTFactor(None, inv, Z, T0, R0, A.conv)
     unit = jnp.zeros((n, 4, 2, F), D.dtype).at[n - 1, 2:].set(jnp.eye(2)[:, :, None])
-    Z = normal(cyclic_solve(cf, unit), 3)
+    Z = normal(cyclic_solve(cf, unit, unroll), 3)
 
     def stored(x):  # (entries..., F) -> (..., entries..., k): leading axes in front (sliceable), ropes minor
         x = x.reshape(x.shape[:-1] + lead + (k,))
@@ -199,8 +209,8 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
     m = fac.small.shape[-1]
     G, w, c, r = rows.G, rows.weights, rows.compliance, rows.b
     rr = rhs_dyn[: k * P].reshape(k, P)
-    rc = rhs_dyn[k * P:]
-    xt = jnp.stack([r[:k], r[k:2 * k]], axis=1)  # prescribed top values (u, theta), (k, 2)
+    rc = rhs_dyn[k * P :]
+    xt = jnp.stack([r[:k], r[k : 2 * k]], axis=1)  # prescribed top values (u, theta), (k, 2)
     nodal = jnp.stack([rr[:, :N], rr[:, N:]], axis=-1)  # (k, N, 2): node-major (u, theta)
     b = nodal[:, 1:].reshape(k, n, 4)
     b = b.at[:, 0].add(-jnp.sum(fac.T0 * xt[:, None, :], -1))  # the top node's columns, moved right
@@ -208,8 +218,8 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
     bnd = y[:, n - 1, 2:]  # (k, 2) lower-end values under the load alone
     S = fac.Z[:, n - 1, 2:, :]  # (k, 2, 2) lower-end response to unit end forces
     # Coupling rows of rope i on the small DOFs: rows (2k + i, 3k + i) of G.
-    H = jnp.stack([G[2 * k:3 * k, k * P:], G[3 * k:4 * k, k * P:]], axis=1)  # (k, 2, m)
-    wi, ci, ri = (jnp.stack([x[2 * k:3 * k], x[3 * k:4 * k]], axis=1) for x in (w, c, r))
+    H = jnp.stack([G[2 * k : 3 * k, k * P :], G[3 * k : 4 * k, k * P :]], axis=1)  # (k, 2, m)
+    wi, ci, ri = (jnp.stack([x[2 * k : 3 * k], x[3 * k : 4 * k]], axis=1) for x in (w, c, r))
     blend = wi[:, :, None] * S + jnp.eye(2) * ((1.0 - wi) * ci)[:, :, None]  # (k, 2, 2)
     Pw = _inverse2(blend) * wi[:, None, :]  # blend^-1 W
     PH = jnp.sum(Pw[:, :, :, None] * H[:, None, :, :], axis=2)  # (k, 2, m)
@@ -218,7 +228,7 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
     rhs_s = rc + jnp.sum(H * Pg[:, :, None], axis=(0, 1))
     e = G.shape[0] - 4 * k
     if e:
-        Ge, we, ce, be = G[4 * k:, k * P:], w[4 * k:], c[4 * k:], r[4 * k:]
+        Ge, we, ce, be = G[4 * k :, k * P :], w[4 * k :], c[4 * k :], r[4 * k :]
         top = jnp.concatenate([schur, -Ge.T], axis=1)
         bottom = jnp.concatenate([we[:, None] * Ge, jnp.diag((1.0 - we) * ce)], axis=1)
         z = gauss_jordan(jnp.concatenate([top, bottom], axis=0), jnp.concatenate([rhs_s, we * be])[:, None])[:, 0]

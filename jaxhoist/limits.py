@@ -20,6 +20,7 @@ Limits:
     MAX_FILE_BYTES: largest input file (case file, CSV log) read into memory.
     MEMORY_FRACTION: share of the machine's memory a run may be estimated to need.
 """
+
 from __future__ import annotations
 
 import math
@@ -50,7 +51,7 @@ MODAL_MATRICES = 12
 
 
 class LimitError(ValueError):
-    """An input exceeds a documented limit of :mod:`jaxhoist.limits`."""
+    """An input exceeds a documented limit of `jaxhoist.limits`."""
 
 
 def _label(field: str, labels: Mapping[str, str] | None) -> str:
@@ -102,7 +103,7 @@ def machine_memory() -> int:
 
 
 def memory_budget() -> int:
-    """The memory a run may be estimated to need [bytes]: ``MEMORY_FRACTION`` of :func:`machine_memory`."""
+    """The memory a run may be estimated to need [bytes]: ``MEMORY_FRACTION`` of `machine_memory`."""
     return int(MEMORY_FRACTION * machine_memory())
 
 
@@ -112,7 +113,7 @@ def dofs(n_ropes: int, n_elements: int) -> int:
 
 
 def record_bytes(n_ropes: int) -> int:
-    """Bytes of one recorded sample of :class:`jaxhoist.Result` (9 + 6 k floats, k + 1 booleans)."""
+    """Bytes of one recorded sample of `jaxhoist.Result` (9 + 6 k floats, k + 1 booleans)."""
     return 8 * (9 + 6 * n_ropes) + n_ropes + 1
 
 
@@ -146,7 +147,7 @@ def modal_memory(n_ropes: int, n_elements: int, points: int = 1) -> int:
 
 
 def check_memory(need: int, what: str) -> None:
-    """Refuse work estimated to need more than :func:`memory_budget`.
+    """Refuse work estimated to need more than `memory_budget`.
 
     Args:
         need: the estimate [bytes].
@@ -157,8 +158,10 @@ def check_memory(need: int, what: str) -> None:
     """
     budget = memory_budget()
     if need > budget:
-        raise LimitError(f"{what} would need about {_bytes(need)} of memory, more than the {_bytes(budget)} "
-                         f"({MEMORY_FRACTION:.0%} of this machine's {_bytes(machine_memory())}) a run may use")
+        raise LimitError(
+            f"{what} would need about {_bytes(need)} of memory, more than the {_bytes(budget)} "
+            f"({MEMORY_FRACTION:.0%} of this machine's {_bytes(machine_memory())}) a run may use"
+        )
 
 
 def _bytes(x: float) -> str:
@@ -225,25 +228,28 @@ def check_phases(profile) -> None:
         for j in np.flatnonzero(np.diff(jumps) < MIN_PHASE):  # usually none: no kinematics evaluated
             change = abs(float(profile.kinematics(jumps[j + 1])[1]) - float(profile.kinematics(jumps[j])[1]))
             if change > PHASE_SPEED_CHANGE or not math.isfinite(change):
-                raise LimitError(f"the motion has a phase of {jumps[j + 1] - jumps[j]:.3g} s (from t = {jumps[j]:.9g} "
-                                 f"s to {jumps[j + 1]:.9g} s) in which the speed changes by {change:.3g} m/s, shorter "
-                                 f"than the {MIN_PHASE:g} s the time stepping resolves; lengthen it (a smaller a_max "
-                                 "or deceleration)")
+                raise LimitError(
+                    f"the motion has a phase of {jumps[j + 1] - jumps[j]:.3g} s (from t = {jumps[j]:.9g} "
+                    f"s to {jumps[j + 1]:.9g} s) in which the speed changes by {change:.3g} m/s, shorter "
+                    f"than the {MIN_PHASE:g} s the time stepping resolves; lengthen it (a smaller a_max "
+                    "or deceleration)"
+                )
 
 
-def check_run(params, profile, cfg, designs: int = 1, chunk: int | None = None,
-              labels: Mapping[str, str] | None = None) -> None:
+def check_run(
+    params, profile, cfg, designs: int = 1, chunk: int | None = None, labels: Mapping[str, str] | None = None
+) -> None:
     """Refuse a run (or a sweep of ``designs``) beyond the limits of this module, in milliseconds.
 
     Checks ropes, elements, contact iterations, rope lengths, the number of steps (from
     ``cfg.t_end`` or the profile's duration over ``cfg.dt``), the number of designs and the
-    estimated memory (:func:`run_memory`) against :func:`memory_budget`. Traced inputs are
+    estimated memory (`run_memory`) against `memory_budget`. Traced inputs are
     skipped (nothing concrete to check).
 
     Args:
-        params: :class:`jaxhoist.HoistParams`.
+        params: `jaxhoist.HoistParams`.
         profile: the motion profile.
-        cfg: :class:`jaxhoist.SolverConfig`.
+        cfg: `jaxhoist.SolverConfig`.
         designs: designs of a sweep (1 for one run).
         chunk: designs simulated at once (a sweep's chunk size; default all).
         labels: field name -> command-line option, to name the option in messages.
@@ -253,8 +259,12 @@ def check_run(params, profile, cfg, designs: int = 1, chunk: int | None = None,
         ValueError: a non-finite simulated time.
     """
     check_model(params.n_ropes, cfg.n_elements, labels)
-    check_count(_label("contact_iterations", labels), cfg.contact_iterations, MAX_CONTACT_ITERATIONS,
-                "contact iterations per step")
+    check_count(
+        _label("contact_iterations", labels),
+        cfg.contact_iterations,
+        MAX_CONTACT_ITERATIONS,
+        "contact iterations per step",
+    )
     check_count(_label("designs", labels), designs, MAX_DESIGNS, "designs")
     if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(profile)):
         return
@@ -267,12 +277,16 @@ def check_run(params, profile, cfg, designs: int = 1, chunk: int | None = None,
         raise ValueError(f"{which} = {t_end:g} s is not finite")
     steps = t_end / cfg.dt
     if not steps <= MAX_STEPS:
-        raise LimitError(f"{which} = {t_end:g} s is {steps:.3g} steps of {_label('dt', labels)} = {cfg.dt:g} s, "
-                         f"over the limit of {MAX_STEPS:,} steps (jaxhoist.limits); shorten it or enlarge dt")
+        raise LimitError(
+            f"{which} = {t_end:g} s is {steps:.3g} steps of {_label('dt', labels)} = {cfg.dt:g} s, "
+            f"over the limit of {MAX_STEPS:,} steps (jaxhoist.limits); shorten it or enlarge dt"
+        )
     check_count(_label("record_every", labels), cfg.record_every, MAX_STEPS, "steps per record")
     samples = int(steps) // cfg.record_every + 1
     need = run_memory(params.n_ropes, cfg.n_elements, samples, designs, chunk)
-    what = (f"{designs} {'design' if designs == 1 else 'designs'} x {samples:,} recorded samples with "
-            f"{params.n_ropes} ropes of {cfg.n_elements} elements (fewer designs, a shorter t_end or a longer "
-            "recording interval need less)")
+    what = (
+        f"{designs} {'design' if designs == 1 else 'designs'} x {samples:,} recorded samples with "
+        f"{params.n_ropes} ropes of {cfg.n_elements} elements (fewer designs, a shorter t_end or a longer "
+        "recording interval need less)"
+    )
     check_memory(need, what)

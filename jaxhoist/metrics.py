@@ -3,9 +3,10 @@
 Every metric accepts a single ``Result`` (fields ``(steps, k)``) or a batched one (leading
 batch axes ``(..., steps, k)``) and returns arrays of the batch shape (per-rope metrics: ``(..., k)``);
 they are jit-able. Samples before ``settle`` [s] are excluded (the start-up transient from the
-static state). Host-side (numpy) metrics, the resonance margin and the JSON :func:`summary` live in
-:mod:`jaxhoist.metrics_summary` and are re-exported here.
+static state). Host-side (numpy) metrics, the resonance margin and the JSON `summary` live in
+`jaxhoist.metrics_summary` and are re-exported here.
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -142,7 +143,7 @@ def peak_tension_per_rope(res: Result, settle: float = SETTLE, end: str = "botto
 def min_tension(res: Result, settle: float = SETTLE, end: str = "bottom") -> Extreme:
     """Smallest tension of each rope after ``settle`` [N] and when [s], each ``(..., k)``.
 
-    A value <= 0 at the bottom means the rope went slack. ``end`` as :func:`peak_tension_per_rope`.
+    A value <= 0 at the bottom means the rope went slack. ``end`` as `peak_tension_per_rope`.
     """
     return _extreme(_tension(res, end), res.t, _late(res, settle)[..., None], largest=False)
 
@@ -160,8 +161,13 @@ class DynamicFactor(NamedTuple):
     went_slack: jnp.ndarray
 
 
-def dynamic_factor(res: Result, params: HoistParams | None = None, static_tension: Any = None, settle: float = SETTLE,
-                   end: str = "bottom") -> DynamicFactor:
+def dynamic_factor(
+    res: Result,
+    params: HoistParams | None = None,
+    static_tension: Any = None,
+    settle: float = SETTLE,
+    end: str = "bottom",
+) -> DynamicFactor:
     """Peak tension over the static tension at the same place, per rope: max_t T_i(t) / T_s,i(t) [-].
 
     Args:
@@ -177,7 +183,7 @@ def dynamic_factor(res: Result, params: HoistParams | None = None, static_tensio
     Returns:
         The factor (1 = static; 2 = twice the static load), the time of the peak ratio, and
         whether the rope went slack after ``settle`` (then the factor includes the snap load of
-        re-tightening, see :func:`slack_episodes`).
+        re-tightening, see `slack_episodes`).
     """
     if end not in ("bottom", "top"):
         raise ValueError(f"end = {end!r} is invalid; it must be 'bottom' or 'top'")
@@ -209,7 +215,7 @@ class TensionDeviation(NamedTuple):
 def tension_deviation(res: Result, settle: float = SETTLE) -> TensionDeviation:
     """Each rope's largest relative deviation from the mean bottom tension, and when [-, s].
 
-    ``overall`` equals :func:`tension_imbalance` (hard).
+    ``overall`` equals `tension_imbalance` (hard).
     """
     T = res.tension_bottom
     mean = jnp.mean(T, axis=-1, keepdims=True)
@@ -251,6 +257,7 @@ def safety_factor(res: Result, breaking_force: Any, settle: float = SETTLE) -> j
 # Conveyance motion
 # --------------------------------------------------------------------------------------------
 
+
 class ConveyanceMotion(NamedTuple):
     """Extremes of the conveyance's absolute vertical motion (each of shape ``(...)``).
 
@@ -278,12 +285,14 @@ def _max_at(x, where, t):
     x = jnp.where(where, x, -jnp.inf)
     i = jnp.argmax(x, axis=-1)[..., None]
     ok = jnp.any(where, axis=-1)
-    return (jnp.where(ok, jnp.take_along_axis(x, i, -1)[..., 0], jnp.nan),
-            jnp.where(ok, jnp.take_along_axis(t, i, -1)[..., 0], jnp.nan))
+    return (
+        jnp.where(ok, jnp.take_along_axis(x, i, -1)[..., 0], jnp.nan),
+        jnp.where(ok, jnp.take_along_axis(t, i, -1)[..., 0], jnp.nan),
+    )
 
 
 def conveyance_motion(res: Result, profile: Any, settle: float = 0.0) -> ConveyanceMotion:
-    """Peak absolute acceleration, deceleration and jerk of the conveyance (see :class:`ConveyanceMotion`).
+    """Peak absolute acceleration, deceleration and jerk of the conveyance (see `ConveyanceMotion`).
 
     Args:
         res: a ``Result`` (``t`` ``(..., steps)``, ``conveyance_acc`` ``(..., steps, 3)``).
@@ -328,8 +337,13 @@ def tolerance_units(t_xi: Any, t_kappa: Any, R: Any) -> dict:
         ``roundness_mm``: floats, or numpy arrays for array input.
     """
     t_xi, t_kappa, R = (np.asarray(x, dtype=float) for x in (t_xi, t_kappa, R))
-    out = {"radius_mm": 1e3 * t_xi * R, "diameter_mm": 2e3 * t_xi * R, "payout_mm_per_m": 1e3 * t_xi,
-           "out_of_roundness_amplitude_mm": 1e3 * t_kappa * R, "roundness_mm": 2e3 * t_kappa * R}
+    out = {
+        "radius_mm": 1e3 * t_xi * R,
+        "diameter_mm": 2e3 * t_xi * R,
+        "payout_mm_per_m": 1e3 * t_xi,
+        "out_of_roundness_amplitude_mm": 1e3 * t_kappa * R,
+        "roundness_mm": 2e3 * t_kappa * R,
+    }
     return {key: (float(v) if v.ndim == 0 else v) for key, v in out.items()}
 
 

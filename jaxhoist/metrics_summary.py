@@ -1,7 +1,8 @@
 """Host-side metrics (numpy): slack episodes, the resonance margin and the JSON summary of a run.
 
-Re-exported by :mod:`jaxhoist.metrics`; see it for the array metrics these build on.
+Re-exported by `jaxhoist.metrics`; see it for the array metrics these build on.
 """
+
 from __future__ import annotations
 
 import functools
@@ -54,8 +55,10 @@ def slack_episodes(res: Result, window: float = 0.5, settle: float = 0.0) -> Sla
     """
     t, slack, T = np.asarray(res.t), np.asarray(res.slack), np.asarray(res.tension_bottom)
     if t.ndim > 1:
-        parts = [slack_episodes(type(res)(*(None if f is None else f[b] for f in res)), window, settle)
-                 for b in range(t.shape[0])]
+        parts = [
+            slack_episodes(type(res)(*(None if f is None else f[b] for f in res)), window, settle)
+            for b in range(t.shape[0])
+        ]
         stacked = [np.stack([getattr(p, n) for p in parts]) for n in SlackEpisodes._fields[:4]]
         return SlackEpisodes(stacked[0], stacked[1], stacked[2], stacked[3], [p.intervals for p in parts])
     settled(res, settle)
@@ -102,8 +105,9 @@ class ResonanceMargin(NamedTuple):
     margin_track: np.ndarray
 
 
-def resonance_margin(params: HoistParams, profile: Any, deviation: Any, times: Any, n_elements: int = 5,
-                     count: int = 8) -> ResonanceMargin:
+def resonance_margin(
+    params: HoistParams, profile: Any, deviation: Any, times: Any, n_elements: int = 5, count: int = 8
+) -> ResonanceMargin:
     """Distance between the drum excitation f_i = n_i |v| / (2 pi R) and the frozen-system natural
     frequencies at l(t), over ``times`` [s] ``(m,)``. Ropes with kappa_s = 0 or no lobes excite nothing.
 
@@ -174,14 +178,29 @@ class _Sampled(NamedTuple):
 
 @functools.partial(jax.jit, static_argnames=("settle",))
 def _array_metrics(res, params, profile, settle):
-    """The array metrics of :func:`summary` in one compiled call (eager dispatch compiles each operation)."""
-    return (peak_tension_per_rope(res, settle), peak_tension_per_rope(res, settle, "top"), min_tension(res, settle),
-            load_range(res, settle), dynamic_factor(res, params, settle=settle), tension_deviation(res, settle),
-            conveyance_motion(res, profile))
+    """The array metrics of `summary` in one compiled call (eager dispatch compiles each operation)."""
+    return (
+        peak_tension_per_rope(res, settle),
+        peak_tension_per_rope(res, settle, "top"),
+        min_tension(res, settle),
+        load_range(res, settle),
+        dynamic_factor(res, params, settle=settle),
+        tension_deviation(res, settle),
+        conveyance_motion(res, profile),
+    )
 
 
-def summary(res: Result, params: HoistParams, profile: Any, deviation: Any = None, breaking_force: Any = None, *,
-            settle: float = SETTLE, window: float = 0.5, resonance: ResonanceMargin | None = None) -> dict:
+def summary(
+    res: Result,
+    params: HoistParams,
+    profile: Any,
+    deviation: Any = None,
+    breaking_force: Any = None,
+    *,
+    settle: float = SETTLE,
+    window: float = 0.5,
+    resonance: ResonanceMargin | None = None,
+) -> dict:
     """Every metric of one (unbatched) run as plain JSON-able Python; units in the key names.
 
     Per-rope values are lists of length k; NaN / inf become None. ``breaking_force`` [N]
@@ -198,23 +217,37 @@ def summary(res: Result, params: HoistParams, profile: Any, deviation: Any = Non
     peak_b, peak_t, low, span, dyn, dev, cm = _array_metrics(res, params, sampled, settle)
     sl = slack_episodes(res, window)
     out = {
-        "n_ropes": params.n_ropes, "duration_s": float(res.t[-1]), "settle_s": settle,
-        "valid": bool(np.all(np.asarray(res.valid))), "static_tension_N": static,
-        "peak_tension_bottom_N": peak_b.value, "peak_tension_bottom_time_s": peak_b.time,
-        "peak_tension_top_N": peak_t.value, "min_tension_bottom_N": low.value, "min_tension_bottom_time_s": low.time,
-        "load_range_bottom_N": span, "dynamic_factor": dyn.factor, "went_slack": dyn.went_slack,
-        "tension_deviation": dev.per_rope, "tension_deviation_time_s": dev.per_rope_time,
-        "tension_deviation_max": dev.overall, "tension_deviation_max_time_s": dev.time,
+        "n_ropes": params.n_ropes,
+        "duration_s": float(res.t[-1]),
+        "settle_s": settle,
+        "valid": bool(np.all(np.asarray(res.valid))),
+        "static_tension_N": static,
+        "peak_tension_bottom_N": peak_b.value,
+        "peak_tension_bottom_time_s": peak_b.time,
+        "peak_tension_top_N": peak_t.value,
+        "min_tension_bottom_N": low.value,
+        "min_tension_bottom_time_s": low.time,
+        "load_range_bottom_N": span,
+        "dynamic_factor": dyn.factor,
+        "went_slack": dyn.went_slack,
+        "tension_deviation": dev.per_rope,
+        "tension_deviation_time_s": dev.per_rope_time,
+        "tension_deviation_max": dev.overall,
+        "tension_deviation_max_time_s": dev.time,
         "tension_deviation_max_rope": int(dev.rope) + 1,
-        "slack_episodes": sl.episodes, "slack_total_s": sl.total_s, "slack_longest_s": sl.longest_s,
-        "snap_peak_tension_N": sl.snap_peak, "slack_intervals_s": sl.intervals,
+        "slack_episodes": sl.episodes,
+        "slack_total_s": sl.total_s,
+        "slack_longest_s": sl.longest_s,
+        "snap_peak_tension_N": sl.snap_peak,
+        "slack_intervals_s": sl.intervals,
         "safety_factor": None if breaking_force is None else safety_factor(res, breaking_force, settle),
         "conveyance_peak_acceleration_m_s2": cm.peak_acceleration,
         "conveyance_peak_acceleration_time_s": cm.peak_acceleration_time,
         "conveyance_peak_deceleration_m_s2": cm.peak_deceleration,
         "conveyance_peak_deceleration_time_s": cm.peak_deceleration_time,
         "conveyance_mean_deceleration_m_s2": cm.mean_deceleration,
-        "conveyance_peak_jerk_m_s3": cm.peak_jerk, "conveyance_peak_jerk_time_s": cm.peak_jerk_time,
+        "conveyance_peak_jerk_m_s3": cm.peak_jerk,
+        "conveyance_peak_jerk_time_s": cm.peak_jerk_time,
     }
     if resonance is None and deviation is not None:
         resonance = resonance_margin(params, profile, deviation, np.linspace(float(res.t[0]), float(res.t[-1]), 41))

@@ -24,7 +24,7 @@ class Modes(NamedTuple):
 def _null_space(G):
     """Orthonormal basis ``(D, D - r)`` of {Q : G Q = 0} (G has full row rank r)."""
     _, _, vh = jnp.linalg.svd(G, full_matrices=True)
-    return vh[G.shape[0]:].T
+    return vh[G.shape[0] :].T
 
 
 @partial(jax.jit, static_argnames=("n_elements",))
@@ -91,7 +91,7 @@ def mode_character(params, shapes, length, n_elements):
         groups[1, lay.theta(i, np.arange(lay.nodes))] = 1
     c = lay.conveyance
     groups[0, c] = 1
-    groups[2, c + 1:c + 3] = 1
+    groups[2, c + 1 : c + 3] = 1
     g = jnp.asarray(groups)
     # Energy of each group with the group's block of M (cross terms between groups dropped).
     e = jnp.einsum("gd,dm,de,ge,em->mg", g, shapes, M, g, shapes)
@@ -140,6 +140,13 @@ def resonances(track: ModeTrack, excitation_hz, orders: int = 2):
             for j in np.where(ok)[0]:
                 w = diff[j] / (diff[j] - diff[j + 1])
                 t = track.t[j] + w * (track.t[j + 1] - track.t[j])
-                found.append({"time_s": float(t), "excitation": f"f_{i + 1}", "mode": KINDS[kind], "order": order + 1,
-                              "freq_hz": float(low[j, kind] + w * (low[j + 1, kind] - low[j, kind]))})
+                found.append(
+                    {
+                        "time_s": float(t),
+                        "excitation": f"f_{i + 1}",
+                        "mode": KINDS[kind],
+                        "order": order + 1,
+                        "freq_hz": float(low[j, kind] + w * (low[j + 1, kind] - low[j, kind])),
+                    }
+                )
     return sorted(found, key=lambda r: r["time_s"])

@@ -7,11 +7,12 @@ Every profile is a frozen-dataclass JAX pytree with
 - ``jump_times``: 1-D array [s] (static length per class) of the times where a(t) may jump;
 - ``duration`` [s]: the end of the motion (the default simulated time);
 - ``start_length`` [m]: the rope length at t = 0;
-- ``to_dict()``: a plain-JSON dictionary with a ``"kind"`` key, read back by :func:`profile_from_dict`.
+- ``to_dict()``: a plain-JSON dictionary with a ``"kind"`` key, read back by `profile_from_dict`.
 
-The other profiles live in :mod:`jaxhoist.profiles_scurve`, :mod:`jaxhoist.profiles_tabulated`
-and :mod:`jaxhoist.emergency`.
+The other profiles live in `jaxhoist.profiles_scurve`, `jaxhoist.profiles_tabulated`
+and `jaxhoist.emergency`.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -98,7 +99,7 @@ class TrapezoidalProfile:
     (v >= 0); with ``direction="hoist"`` it runs from ``l_max`` up to ``l0`` (v <= 0), the
     same phases mirrored. When the travel is too short to reach ``v_max`` the profile is
     triangular. After the end the length is held. ``l0`` is always the shallow end; the
-    length at t = 0 is :attr:`start_length`. Defaults: 30 m -> 1566 m, 16 m/s, 1 m/s^2 (112 s).
+    length at t = 0 is `start_length`. Defaults: 30 m -> 1566 m, 16 m/s, 1 m/s^2 (112 s).
     """
 
     l0: Leaf = 30.0
@@ -153,8 +154,7 @@ class TrapezoidalProfile:
         t1, t2, t3, vp = self.phase_times
         a_max = self.a_max
         ta = t + side * SIDE_EPS
-        acc = jnp.where((ta >= 0) & (ta < t1), a_max,
-                        jnp.where((ta >= t2) & (ta < t3), -a_max, 0.0))
+        acc = jnp.where((ta >= 0) & (ta < t1), a_max, jnp.where((ta >= t2) & (ta < t3), -a_max, 0.0))
         tc = jnp.clip(t, 0.0, t3)
         # Closed-form distance in each phase (continuous l and v at the joints).
         s_acc = 0.5 * a_max * jnp.minimum(tc, t1) ** 2
@@ -223,8 +223,14 @@ def profile_kinds() -> dict:
     from .emergency import EmergencyStop
     from .profiles_scurve import SCurveProfile
     from .profiles_tabulated import TabulatedProfile
-    return {"trapezoidal": TrapezoidalProfile, "s-curve": SCurveProfile, "tabulated": TabulatedProfile,
-            "emergency-stop": EmergencyStop, "constant": ConstantLength}
+
+    return {
+        "trapezoidal": TrapezoidalProfile,
+        "s-curve": SCurveProfile,
+        "tabulated": TabulatedProfile,
+        "emergency-stop": EmergencyStop,
+        "constant": ConstantLength,
+    }
 
 
 def profile_from_dict(d: dict):

@@ -25,6 +25,7 @@ same KKT system (M + gamma' dt C + beta' dt^2 K) A - G^T lambda = ..., solved by
 its factorisation (:func:`jaxhoist.kkt.factor` of :func:`step_matrix`) can be computed once and
 passed in (``factor=``): shared by designs, Newton iterations and right-hand sides.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -164,7 +165,7 @@ def dynamic_load(system, V, Q, ck=None):
     k, P = ck.shape[0], ck.shape[1]
     VQ = jnp.concatenate([V[: k * P].reshape(k, P), Q[: k * P].reshape(k, P)], axis=1)
     rope = F[: k * P] - jnp.einsum("kij,kj->ki", ck, VQ).reshape(-1)
-    return jnp.concatenate([rope, F[k * P:] - C.conv @ V[k * P:] - K.conv @ Q[k * P:]])
+    return jnp.concatenate([rope, F[k * P :] - C.conv @ V[k * P :] - K.conv @ Q[k * P :]])
 
 
 def step_acceleration(system, rows: ConstraintRows, Qp, Vp, dt, beta, gamma, factor=None, load=None):

@@ -1,11 +1,12 @@
 """Output paths: validate every output of a command before any work is done.
 
-:func:`check_outputs` (files, also refusing two options naming one file), :func:`prepare_output_dir`
-(a directory output and its files) and :func:`make_output_dir`. Nothing is created by the checks
+`check_outputs` (files, also refusing two options naming one file), `prepare_output_dir`
+(a directory output and its files) and `make_output_dir`. Nothing is created by the checks
 (a probe file that tests the directory really accepts files is removed at once). Every error is one
 line naming the option and the path, and a ``ValueError`` or ``OSError`` subclass. Writing is
-:mod:`jaxhoist.io`'s job (:func:`jaxhoist.io.write_atomic`).
+`jaxhoist.io`'s job (`jaxhoist.io.write_atomic`).
 """
+
 from __future__ import annotations
 
 import os
@@ -58,7 +59,7 @@ def check_directory(pre: str, directory: Path, text: str, probe: bool = True) ->
 
 
 def validate_output(option: str | None, path: PathLike | None, overwrite: bool, probe: bool = True) -> Path:
-    """Checks for one output file (see :func:`check_outputs`); ``probe``: really create (and remove) a file."""
+    """Checks for one output file (see `check_outputs`); ``probe``: really create (and remove) a file."""
     pre, text = f"{option}: " if option else "", os.fsdecode(os.fspath(path)) if path is not None else ""
     if not text:
         raise ValueError(f"{pre}the output path is empty")
@@ -101,19 +102,20 @@ def check_outputs(paths: Mapping[str, PathLike | None], overwrite: bool = False)
         for key in keys:
             if key in seen:
                 first, q = seen[key]
-                raise ValueError(f"{first} and {option} name the same file ({os.fspath(q)!r} and {os.fspath(p)!r}); "
-                                 "give each output its own path")
+                raise ValueError(
+                    f"{first} and {option} name the same file ({os.fspath(q)!r} and {os.fspath(p)!r}); "
+                    "give each output its own path"
+                )
             seen[key] = (option, p)
     return {option: validate_output(option, p, overwrite) for option, p in given.items()}
 
 
 def check_writable(path: PathLike, overwrite: bool = False) -> Path:
-    """Validate one output path: :func:`check_outputs` for a single file, with messages naming no option."""
+    """Validate one output path: `check_outputs` for a single file, with messages naming no option."""
     return validate_output(None, path, overwrite)
 
 
-def prepare_output_dir(path: PathLike, names: Iterable[str], overwrite: bool = False,
-                       option: str = "--out") -> Path:
+def prepare_output_dir(path: PathLike, names: Iterable[str], overwrite: bool = False, option: str = "--out") -> Path:
     """Validate a directory output (it may not exist yet) and its files; creates nothing (see make_output_dir).
 
     Args:
@@ -149,7 +151,7 @@ def prepare_output_dir(path: PathLike, names: Iterable[str], overwrite: bool = F
 
 
 def make_output_dir(path: PathLike) -> Path:
-    """Create (and return) an output directory validated by :func:`prepare_output_dir`; it may exist already.
+    """Create (and return) an output directory validated by `prepare_output_dir`; it may exist already.
 
     Raises:
         NotADirectoryError: a non-directory is in the way. OutputError: it cannot be created.

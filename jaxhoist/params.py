@@ -1,4 +1,5 @@
 """Physical parameters of a parallel hoist (Table 1 of the paper; docs/model.md)."""
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -91,16 +92,31 @@ class HoistParams:
         check_values(self)
 
     @classmethod
-    def paper(cls, n_ropes: int = 2, **overrides) -> "HoistParams":
+    def paper(cls, n_ropes: int = 2, **overrides) -> HoistParams:
         """Table 1 of the paper (decimal points restored, docs/model.md).
 
         With ``n_ropes != 2`` every rope gets the paper's rope values and the conveyance is
         unchanged (each rope carries ``m_c / k``). ``overrides`` replace any field.
         """
         values = dict(
-            rho=11.5, J=4.518e-3, Qa=1.746e8, Qb=8.539e5, Qc=7.969e5, Qd=1.227e4,
-            zeta_u=1.3e-4, zeta_th=1.3e-4, m_c=20e3, J_cx=8.313e3, J_cz=1.155e4,
-            k_c=8e5, c_c=6.7e4, r1=1.1, r2=0.8, d=0.35, R=2.5, g=9.81,
+            rho=11.5,
+            J=4.518e-3,
+            Qa=1.746e8,
+            Qb=8.539e5,
+            Qc=7.969e5,
+            Qd=1.227e4,
+            zeta_u=1.3e-4,
+            zeta_th=1.3e-4,
+            m_c=20e3,
+            J_cx=8.313e3,
+            J_cz=1.155e4,
+            k_c=8e5,
+            c_c=6.7e4,
+            r1=1.1,
+            r2=0.8,
+            d=0.35,
+            R=2.5,
+            g=9.81,
         )
         values.update(overrides)
         return cls(n_ropes=n_ropes, **values)
@@ -138,7 +154,15 @@ def check_values(params: HoistParams) -> None:
         check("HoistParams.breaking_force", params.breaking_force, "> 0 [N]", lambda x: x > 0)
     # Costello's stiffness must be positive definite, or the rope has no stable rest state.
     p = params
-    check("HoistParams Qa*Qd - Qb*Qc", p.Qa * p.Qd - p.Qb * p.Qc,
-          "> 0 (Qa Qd > Qb Qc: a positive-definite rope)", lambda x: x > 0)
-    check("HoistParams Qa*Qd - ((Qb+Qc)/2)^2", p.Qa * p.Qd - 0.25 * (p.Qb + p.Qc) ** 2,
-          "> 0 (the symmetric stiffness of eq. (3) must be positive definite)", lambda x: x > 0)
+    check(
+        "HoistParams Qa*Qd - Qb*Qc",
+        p.Qa * p.Qd - p.Qb * p.Qc,
+        "> 0 (Qa Qd > Qb Qc: a positive-definite rope)",
+        lambda x: x > 0,
+    )
+    check(
+        "HoistParams Qa*Qd - ((Qb+Qc)/2)^2",
+        p.Qa * p.Qd - 0.25 * (p.Qb + p.Qc) ** 2,
+        "> 0 (the symmetric stiffness of eq. (3) must be positive definite)",
+        lambda x: x > 0,
+    )

@@ -1,13 +1,14 @@
 """Figures of the paper (4-8) from jaxhoist results. Matplotlib, Agg backend by default."""
+
 from __future__ import annotations
 
 import matplotlib
 
 matplotlib.use("Agg", force=False)
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from .modal import KINDS, lowest_by_kind  # noqa: E402
+from .modal import KINDS, lowest_by_kind
 
 
 def profile_figure(profile, t_end=None):
@@ -74,8 +75,14 @@ def frequency_figure(track, excitation_hz, reson):
     for order in range(2):
         low = lowest_by_kind(track, order)
         for kind in range(3):
-            ax.plot(track.t, low[:, kind], styles[kind], color=f"C{kind}", lw=1.5 if order == 0 else 0.8,
-                    label=f"{KINDS[kind]} ({'lowest' if order == 0 else '2nd'})")
+            ax.plot(
+                track.t,
+                low[:, kind],
+                styles[kind],
+                color=f"C{kind}",
+                lw=1.5 if order == 0 else 0.8,
+                label=f"{KINDS[kind]} ({'lowest' if order == 0 else '2nd'})",
+            )
     for i in range(excitation_hz.shape[1]):
         ax.plot(track.t, excitation_hz[:, i], color="k", lw=1.0, alpha=0.4 + 0.3 * i, label=f"excitation f_{i + 1}")
     for r in reson:

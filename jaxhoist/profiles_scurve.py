@@ -1,4 +1,5 @@
 """Jerk-limited (seven-phase, "S-curve") point-to-point travel."""
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -17,7 +18,7 @@ class SCurveProfile:
     below ``a_max`` when ``v_max`` (or the travel) is reached first, and the speed peaks below
     ``v_max`` when the travel is too short. ``direction="lower"`` runs from ``l0`` [m] down to
     ``l_max`` [m] (v >= 0), ``"hoist"`` from ``l_max`` up to ``l0`` (v <= 0). The length at
-    t = 0 is :attr:`start_length`; after the end the length is held.
+    t = 0 is `start_length`; after the end the length is held.
     Defaults: 30 m -> 1566 m, 16 m/s, 1 m/s^2, 0.5 m/s^3 (114 s).
     """
 

@@ -1,4 +1,5 @@
 """A rope length given by samples (a logged trip): a C2 cubic spline through them."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -37,8 +38,8 @@ def spline_moments(t: jnp.ndarray, y: jnp.ndarray) -> jnp.ndarray:
     h0, h1, ha, hb = h[0], h[1], h[-2], h[-1]
     # M_0 = ((h0 + h1) M_1 - h0 M_2) / h1 and M_{N-1} = ((ha + hb) M_{N-2} - hb M_{N-3}) / ha.
     diag = diag.at[0].add(h0 * (h0 + h1) / h1).at[-1].add(hb * (ha + hb) / ha)
-    upper = upper.at[0].add(-h0**2 / h1).at[-1].set(0.0)
-    lower = lower.at[-1].add(-hb**2 / ha).at[0].set(0.0)
+    upper = upper.at[0].add(-(h0**2) / h1).at[-1].set(0.0)
+    lower = lower.at[-1].add(-(hb**2) / ha).at[0].set(0.0)
     inner = jax.lax.linalg.tridiagonal_solve(lower, diag, upper, rhs[:, None])[:, 0]
     m_first = ((h0 + h1) * inner[0] - h0 * inner[1]) / h1
     m_last = ((ha + hb) * inner[-1] - hb * inner[-2]) / ha
@@ -51,7 +52,7 @@ def spline_eval(t: jnp.ndarray, y: jnp.ndarray, m: jnp.ndarray, x):
     Args:
         t: knots, shape ``(N,)``.
         y: values at the knots, shape ``(N,)``.
-        m: moments from :func:`spline_moments`, shape ``(N,)``.
+        m: moments from `spline_moments`, shape ``(N,)``.
         x: evaluation points (any shape), extrapolated with the end pieces outside [t_0, t_N-1].
 
     Returns:
@@ -93,8 +94,9 @@ def _check_samples(t: np.ndarray, l: np.ndarray) -> None:
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         i = bad[0] + 1
-        raise ValueError(f"t[{i}] = {t[i]:g} s is not greater than t[{i - 1}] = {t[i - 1]:g} s; "
-                         "t must be strictly increasing")
+        raise ValueError(
+            f"t[{i}] = {t[i]:g} s is not greater than t[{i - 1}] = {t[i - 1]:g} s; t must be strictly increasing"
+        )
     bad = np.flatnonzero(l <= 0)
     if bad.size:
         raise ValueError(f"l[{bad[0]}] = {l[bad[0]]:g} m is out of range; every length must be > 0")
@@ -130,8 +132,9 @@ class TabulatedProfile:
             arrays[name] = value
             set_field(self, name, value)
         if arrays["t"].shape != arrays["l"].shape:
-            raise ValueError(f"t has {arrays['t'].shape[0]} samples and l has {arrays['l'].shape[0]}; "
-                             "they must have equal lengths")
+            raise ValueError(
+                f"t has {arrays['t'].shape[0]} samples and l has {arrays['l'].shape[0]}; they must have equal lengths"
+            )
         if arrays["t"].shape[0] < MIN_SAMPLES:
             raise ValueError(f"t has {arrays['t'].shape[0]} samples; at least {MIN_SAMPLES} are needed")
         if is_concrete((self.t, self.l)):
@@ -247,8 +250,9 @@ def integrate_velocity(t, v, l0) -> np.ndarray:
     if not (math.isfinite(l0) and l0 > 0):
         raise ValueError(f"l0 = {l0:g} is out of range; it must be > 0")
     if t.ndim != 1 or t.shape != v.shape or t.shape[0] < MIN_SAMPLES:
-        raise ValueError(f"t and v have shapes {t.shape} and {v.shape}; they must be 1-D with equal lengths "
-                         f">= {MIN_SAMPLES}")
+        raise ValueError(
+            f"t and v have shapes {t.shape} and {v.shape}; they must be 1-D with equal lengths >= {MIN_SAMPLES}"
+        )
     _check_samples(t, np.full_like(t, l0))
     m = np.asarray(spline_moments(jnp.asarray(t), jnp.asarray(v)))
     h = np.diff(t)
@@ -261,7 +265,7 @@ def _with_row(message: str, rows: list) -> str:
     for name in ("t", "l"):
         key = f"{name}["
         if message.startswith(key):
-            i = int(message[len(key):message.index("]")])
+            i = int(message[len(key) : message.index("]")])
             if i < len(rows):
                 return f"row {rows[i]}: {message}"
     return message

@@ -39,11 +39,11 @@ def record(params, cfg, layout, G, state, t, length, e) -> Result:
     Args:
         params: Hoist parameters. cfg: Solver configuration. layout: DOF layout.
         G: Constraint matrix ``(4k, D)``.
-        state: A :class:`jaxhoist.stepping.State`.
+        state: A `jaxhoist.stepping.State`.
         t: Time [s]; length: l(t) [m]; e: upper-end deviation ``(k,)`` [m] at t.
 
     Returns:
-        One sample of :class:`jaxhoist.result.Result` (no time axis).
+        One sample of `jaxhoist.result.Result` (no time axis).
     """
     k = layout.k
     T_b, M_b = bottom_loads(params, state.Q, layout, length)
@@ -72,7 +72,7 @@ def record(params, cfg, layout, G, state, t, length, e) -> Result:
 
 
 def interval_start(shapes: Result) -> Result:
-    """The neutral start of :func:`accumulate` for records of the given shapes."""
+    """The neutral start of `accumulate` for records of the given shapes."""
     start = {"any": False, "all": True}
     return Result(
         **{
@@ -84,8 +84,12 @@ def interval_start(shapes: Result) -> Result:
 
 def accumulate(acc: Result, rec: Result) -> Result:
     """Fold one step's record into the interval accumulator (sums, last t, max, any, all)."""
-    ops: dict[str, Callable] = {"last": lambda a, r: r, "max": jnp.maximum, "any": jnp.logical_or,
-                                "all": jnp.logical_and}
+    ops: dict[str, Callable] = {
+        "last": lambda a, r: r,
+        "max": jnp.maximum,
+        "any": jnp.logical_or,
+        "all": jnp.logical_and,
+    }
     return Result(
         **{
             name: ops.get(INTERVAL_RULES.get(name, ""), jnp.add)(a, r)
@@ -97,8 +101,5 @@ def accumulate(acc: Result, rec: Result) -> Result:
 def reduce_interval(acc: Result, steps: int) -> Result:
     """Divide the summed fields by the number of steps of the interval."""
     return Result(
-        **{
-            name: a if name in INTERVAL_RULES else a / steps
-            for name, a in zip(Result._fields, acc, strict=True)
-        }
+        **{name: a if name in INTERVAL_RULES else a / steps for name, a in zip(Result._fields, acc, strict=True)}
     )

@@ -1,8 +1,9 @@
 """Figures of the HTML report (matplotlib, Agg backend), each returned as PNG bytes.
 
-Every function takes a sequence of one or two :class:`jaxhoist.report.CaseReport` and draws
+Every function takes a sequence of one or two `jaxhoist.report.CaseReport` and draws
 one panel per case side by side (shared y axis), so two cases compare at a glance.
 """
+
 from __future__ import annotations
 
 import io
@@ -54,8 +55,15 @@ def tensions(cases, limit: float) -> bytes:
     for ax, case in zip(axes, cases):
         t, T = np.asarray(case.res.t), np.asarray(case.res.tension_bottom) / 1e3
         mean = T.mean(axis=1)
-        ax.fill_between(t, mean * (1 - limit), mean * (1 + limit), color="0.6", alpha=0.25, lw=0,
-                        label=f"mean $\\pm$ {100 * limit:g} %")
+        ax.fill_between(
+            t,
+            mean * (1 - limit),
+            mean * (1 + limit),
+            color="0.6",
+            alpha=0.25,
+            lw=0,
+            label=f"mean $\\pm$ {100 * limit:g} %",
+        )
         ax.plot(t, mean, color="k", lw=0.8, ls="--", label="mean")
         for i in range(T.shape[1]):
             ax.plot(t, T[:, i], lw=0.8, color=f"C{i}", label=f"rope {i + 1}")
@@ -127,8 +135,15 @@ def frequencies(cases) -> bytes:
             if np.any(np.isfinite(f)):
                 lo = min(lo, 0.2 * float(np.nanmax(f)))
         if np.isfinite(r.margin):
-            ax.plot([r.time], [r.excitation_hz], "o", mfc="none", mec="r", ms=9,
-                    label=f"closest: {100 * r.margin:.1f} % at {r.time:.1f} s")
+            ax.plot(
+                [r.time],
+                [r.excitation_hz],
+                "o",
+                mfc="none",
+                mec="r",
+                ms=9,
+                label=f"closest: {100 * r.margin:.1f} % at {r.time:.1f} s",
+            )
         lo = min(lo, 0.7 * float(np.min(r.natural_hz_track)))
         hi = max(hi, 1.4 * float(np.max(r.natural_hz_track)))
         ax.set_yscale("log")

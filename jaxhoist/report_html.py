@@ -1,8 +1,9 @@
-"""HTML of the report (see :mod:`jaxhoist.report`): one self-contained page, no network resources.
+"""HTML of the report (see `jaxhoist.report`): one self-contained page, no network resources.
 
-:func:`render` lays out the case in words and as a table, the checks, the figures (inline PNG)
+`render` lays out the case in words and as a table, the checks, the figures (inline PNG)
 and the metrics; a print stylesheet keeps tables and figures whole on paper.
 """
+
 from __future__ import annotations
 
 import datetime
@@ -92,16 +93,20 @@ def _profile_words(d: dict, duration) -> str:
     if kind == "trapezoidal":
         lower = d.get("direction", "lower") == "lower"
         a, b = (d["l0"], d["l_max"]) if lower else (d["l_max"], d["l0"])
-        text = (f"{'Lowering' if lower else 'Hoisting'} from a rope length of {a:g} m to {b:g} m with a trapezoidal "
-                f"velocity profile: cruise speed {d['v_max']:g} m/s, acceleration and deceleration {d['a_max']:g} m/s²")
+        text = (
+            f"{'Lowering' if lower else 'Hoisting'} from a rope length of {a:g} m to {b:g} m with a trapezoidal "
+            f"velocity profile: cruise speed {d['v_max']:g} m/s, acceleration and deceleration {d['a_max']:g} m/s²"
+        )
         return text + (f", {duration:.1f} s of motion." if duration is not None else ".")
     if kind == "constant":
         return f"A fixed rope length of {d['length']:g} m: no hoisting motion, only the drum errors excite."
     if kind == "emergency-stop" and isinstance(d.get("base"), dict):
         base = _profile_words(d["base"], None).rstrip(".")
-        return (f"An emergency stop. Planned motion: {base[0].lower()}{base[1:]}; the trip at t = {d['t_trip']:g} s "
-                f"applies the brake after {d.get('delay', 0.0):g} s, decelerating at {d['deceleration']:g} m/s² "
-                + (f"to rest at t = {duration:.2f} s." if duration is not None else "to rest."))
+        return (
+            f"An emergency stop. Planned motion: {base[0].lower()}{base[1:]}; the trip at t = {d['t_trip']:g} s "
+            f"applies the brake after {d.get('delay', 0.0):g} s, decelerating at {d['deceleration']:g} m/s² "
+            + (f"to rest at t = {duration:.2f} s." if duration is not None else "to rest.")
+        )
     return f"A {kind} motion profile ({_numbers(d)})."
 
 
@@ -110,8 +115,10 @@ def _motion(case) -> str:
     length, v, _ = (np.broadcast_to(np.asarray(x), t.shape) for x in case.profile.kinematics(case.res.t))
     duration = getattr(case.profile, "duration", None)
     words = _profile_words(case.profile.to_dict(), None if duration is None else float(duration))
-    return (words + f" The simulated {t[-1] - t[0]:.1f} s cover rope lengths {length.min():.1f}–{length.max():.1f} m "
-            f"at speeds up to {np.abs(v).max():.2f} m/s.")
+    return (
+        words + f" The simulated {t[-1] - t[0]:.1f} s cover rope lengths {length.min():.1f}–{length.max():.1f} m "
+        f"at speeds up to {np.abs(v).max():.2f} m/s."
+    )
 
 
 def _drums(case) -> str:
@@ -127,11 +134,15 @@ def _drums(case) -> str:
     for i in range(k):
         bits = []
         if xi[i]:
-            bits.append(f"radius error ξ = {xi[i]:g} ({mm['radius_mm'][i]:+.3g} mm on the radius, "
-                        f"{mm['payout_mm_per_m'][i]:+.3g} mm of rope per metre of travel)")
+            bits.append(
+                f"radius error ξ = {xi[i]:g} ({mm['radius_mm'][i]:+.3g} mm on the radius, "
+                f"{mm['payout_mm_per_m'][i]:+.3g} mm of rope per metre of travel)"
+            )
         if kap[i]:
-            bits.append(f"out-of-roundness κ = {kap[i]:g} ({mm['out_of_roundness_amplitude_mm'][i]:.3g} mm amplitude, "
-                        f"{lobes[i]:g} lobe{'s' if lobes[i] != 1 else ''})")
+            bits.append(
+                f"out-of-roundness κ = {kap[i]:g} ({mm['out_of_roundness_amplitude_mm'][i]:.3g} mm amplitude, "
+                f"{lobes[i]:g} lobe{'s' if lobes[i] != 1 else ''})"
+            )
         parts.append(f"rope {i + 1}: " + ("; ".join(bits) if bits else "perfect drum"))
     return "Drum errors — " + "; ".join(parts) + "."
 
@@ -140,16 +151,46 @@ def _words(case) -> str:
     p = case.params
     k = p.n_ropes
     static = float(p.m_c * p.g / k)
-    return (f"{k} rope{'s' if k > 1 else ''} of {float(np.mean(p.rho)):g} kg/m carry a conveyance of "
-            f"{float(p.m_c):,.0f} kg (static share {static / 1e3:.2f} kN per rope) from drums of radius "
-            f"{float(p.R):g} m. {_motion(case)} {_drums(case)}")
+    return (
+        f"{k} rope{'s' if k > 1 else ''} of {float(np.mean(p.rho)):g} kg/m carry a conveyance of "
+        f"{float(p.m_c):,.0f} kg (static share {static / 1e3:.2f} kN per rope) from drums of radius "
+        f"{float(p.R):g} m. {_motion(case)} {_drums(case)}"
+    )
 
 
-_UNITS = {"rho": "kg/m", "J": "kg m²/m", "Qa": "N", "Qb": "N m", "Qc": "N m", "Qd": "N m²", "zeta_u": "s",
-          "zeta_th": "s", "m_c": "kg", "J_cx": "kg m²", "J_cz": "kg m²", "k_c": "N/m", "c_c": "N s/m", "r1": "m",
-          "r2": "m", "d": "m", "R": "m", "g": "m/s²", "l0": "m", "l_max": "m", "v_max": "m/s", "a_max": "m/s²",
-          "length": "m", "duration": "s", "alpha": "rad", "dt": "s", "t_end": "s", "breaking_force": "N",
-          "t_trip": "s", "delay": "s", "deceleration": "m/s²"}
+_UNITS = {
+    "rho": "kg/m",
+    "J": "kg m²/m",
+    "Qa": "N",
+    "Qb": "N m",
+    "Qc": "N m",
+    "Qd": "N m²",
+    "zeta_u": "s",
+    "zeta_th": "s",
+    "m_c": "kg",
+    "J_cx": "kg m²",
+    "J_cz": "kg m²",
+    "k_c": "N/m",
+    "c_c": "N s/m",
+    "r1": "m",
+    "r2": "m",
+    "d": "m",
+    "R": "m",
+    "g": "m/s²",
+    "l0": "m",
+    "l_max": "m",
+    "v_max": "m/s",
+    "a_max": "m/s²",
+    "length": "m",
+    "duration": "s",
+    "alpha": "rad",
+    "dt": "s",
+    "t_end": "s",
+    "breaking_force": "N",
+    "t_trip": "s",
+    "delay": "s",
+    "deceleration": "m/s²",
+}
 
 
 def _flat(case: dict) -> dict:
@@ -190,8 +231,11 @@ def _case_table(cases) -> str:
 def _verdict(case) -> str:
     failed = [r.name for r in case.rules if not r.passed]
     n = len(case.rules)
-    text = (f"{_e(case.name)}: all {n} checks pass." if not failed else
-            f"{_e(case.name)}: {len(failed)} of {n} checks fail ({_e(', '.join(failed))}).")
+    text = (
+        f"{_e(case.name)}: all {n} checks pass."
+        if not failed
+        else f"{_e(case.name)}: {len(failed)} of {n} checks fail ({_e(', '.join(failed))})."
+    )
     return f'<div class="verdict {"bad" if failed else "ok"}">{text}</div>'
 
 
@@ -211,18 +255,25 @@ def _rules_table(cases, descriptions: dict) -> str:
     rows = []
     for name in names:
         first = next(b[name] for b in by if name in b)
-        row = [_e(name), f'<td class="l w">{_e(descriptions.get(name, ""))}</td>',
-               _num(first.limit) + _unit(first.unit)]
+        row = [
+            _e(name),
+            f'<td class="l w">{_e(descriptions.get(name, ""))}</td>',
+            _num(first.limit) + _unit(first.unit),
+        ]
         for b in by:
             r = b.get(name)
             if r is None:
                 row += ["n/a", "–", "–", "–"]
                 continue
             limit = "" if r.limit == first.limit else f" (limit {_num(r.limit)})"
-            row += [f'<td class="{"pass" if r.passed else "fail"}">{"PASS" if r.passed else "FAIL"}</td>',
-                    _num(r.value) + _unit(r.unit) + limit,
-                    "–" if r.margin is None else f"{100 * r.margin:+.1f} %", _num(r.time)]
+            row += [
+                f'<td class="{"pass" if r.passed else "fail"}">{"PASS" if r.passed else "FAIL"}</td>',
+                _num(r.value) + _unit(r.unit) + limit,
+                "–" if r.margin is None else f"{100 * r.margin:+.1f} %",
+                _num(r.time),
+            ]
         rows.append(row)
+
     def detail(r):
         return f"{_e(r.name)}: {_e(r.detail).replace('^2', '²')}"
 
@@ -289,7 +340,7 @@ def _metric_tables(cases) -> str:
 
 
 def render(cases, figures: dict, title: str, descriptions: dict) -> str:
-    """The page: ``cases`` (1 or 2 :class:`jaxhoist.report.CaseReport`), ``figures`` name ->
+    """The page: ``cases`` (1 or 2 `jaxhoist.report.CaseReport`), ``figures`` name ->
     (caption, base64 PNG), ``descriptions`` rule name -> what it checks."""
     try:
         from . import __version__ as version
@@ -297,9 +348,11 @@ def render(cases, figures: dict, title: str, descriptions: dict) -> str:
         version = "?"
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     words = "".join(f"<p><b>{_e(c.name)}.</b> {_e(_words(c))}</p>" for c in cases)
-    figs = "\n".join(f'<figure id="fig-{_e(key)}"><img alt="{_e(caption)}" src="data:image/png;base64,{data}">'
-                     f"<figcaption>Figure {n}. {_e(caption)}</figcaption></figure>"
-                     for n, (key, (caption, data)) in enumerate(figures.items(), 1))
+    figs = "\n".join(
+        f'<figure id="fig-{_e(key)}"><img alt="{_e(caption)}" src="data:image/png;base64,{data}">'
+        f"<figcaption>Figure {n}. {_e(caption)}</figcaption></figure>"
+        for n, (key, (caption, data)) in enumerate(figures.items(), 1)
+    )
     settle = cases[0].settle
     notes = [
         f"Samples before t = {settle:g} s (the settling time) are excluded from the tension extremes, the "
@@ -318,8 +371,8 @@ def render(cases, figures: dict, title: str, descriptions: dict) -> str:
     ]
     body = f"""<main>
 <h1>{_e(title)}</h1>
-<p class="meta">jaxhoist {_e(version)} · generated {stamp} · {len(cases)} case{'s' if len(cases) > 1 else ''}</p>
-{''.join(_verdict(c) for c in cases)}
+<p class="meta">jaxhoist {_e(version)} · generated {stamp} · {len(cases)} case{"s" if len(cases) > 1 else ""}</p>
+{"".join(_verdict(c) for c in cases)}
 <section id="case"><h2>1. The case</h2>
 {words}
 {_case_table(cases)}
@@ -334,9 +387,11 @@ def render(cases, figures: dict, title: str, descriptions: dict) -> str:
 {_metric_tables(cases)}
 </section>
 <section id="notes"><h2>5. Definitions</h2>
-<ul class="notes">{''.join(f'<li>{_e(n)}</li>' for n in notes)}</ul>
+<ul class="notes">{"".join(f"<li>{_e(n)}</li>" for n in notes)}</ul>
 </section>
 </main>"""
-    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
-            f'<meta name="viewport" content="width=device-width, initial-scale=1">\n<title>{_e(title)}</title>\n'
-            f"<style>{CSS}</style>\n</head>\n<body>\n{body}\n</body>\n</html>\n")
+    return (
+        f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        f'<meta name="viewport" content="width=device-width, initial-scale=1">\n<title>{_e(title)}</title>\n'
+        f"<style>{CSS}</style>\n</head>\n<body>\n{body}\n</body>\n</html>\n"
+    )

@@ -1,8 +1,8 @@
 """Reproduction of the paper's Figures 4-8: the three radius-error cases and Figure 8.
 
-:func:`reproduce` is the one pipeline behind ``jaxhoist reproduce`` and the reproduction
+`reproduce` is the one pipeline behind ``jaxhoist reproduce`` and the reproduction
 notebook: it simulates the cases, tracks the modes along the descent, finds the resonances
-and summarises; :func:`figures` draws Figures 4-8 from its output.
+and summarises; `figures` draws Figures 4-8 from its output.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from .solver import SolverConfig
 PAPER_XI = (0.0005, 0.001, 0.0015)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def batched_calls(cfg: SolverConfig, n: int):
     """Compiled start and n-record advance over a leading deviation (case) axis.
 
@@ -49,7 +49,7 @@ def simulate_cases(params, profile, deviations, cfg: SolverConfig, progress: boo
     Chunks reuse the compiled step so that a progress line can be printed between them.
 
     Returns:
-        A :class:`jaxhoist.Result` whose fields carry a leading case axis.
+        A `jaxhoist.Result` whose fields carry a leading case axis.
 
     Raises:
         FloatingPointError: When a case diverges.
@@ -84,7 +84,7 @@ def paper_cases(xis=PAPER_XI, cfg: SolverConfig | None = None, progress: bool = 
 
 
 class Reproduction(NamedTuple):
-    """Everything :func:`reproduce` computes: inputs, the cases' results (leading case axis),
+    """Everything `reproduce` computes: inputs, the cases' results (leading case axis),
     the mode track, the excitation frequencies ``(m, k)`` [Hz], the resonances and the summary."""
 
     params: HoistParams
@@ -99,7 +99,7 @@ class Reproduction(NamedTuple):
 
 
 def reproduce(cfg: SolverConfig | None = None, progress: bool = True, track_points: int = 225) -> Reproduction:
-    """The paper's reproduction: cases of :data:`PAPER_XI`, modes along the descent, summary.
+    """The paper's reproduction: cases of `PAPER_XI`, modes along the descent, summary.
 
     Args:
         cfg: Solver configuration (default: the paper's, 1 ms, records every 10 ms).
@@ -120,13 +120,18 @@ def reproduce(cfg: SolverConfig | None = None, progress: bool = True, track_poin
     return Reproduction(params, profile, devs, cfg, res, track, exc, reson, summary)
 
 
-#: Figure files of :func:`figures`, in order (Figures 4-8).
-FIGURE_FILES = ("fig4_profile.png", "fig5_xi0.0005.png", "fig6_xi0.001.png", "fig7_xi0.0015.png",
-                "fig8_frequencies.png")
+#: Figure files of `figures`, in order (Figures 4-8).
+FIGURE_FILES = (
+    "fig4_profile.png",
+    "fig5_xi0.0005.png",
+    "fig6_xi0.001.png",
+    "fig7_xi0.0015.png",
+    "fig8_frequencies.png",
+)
 
 
 def figures(rep: Reproduction) -> dict:
-    """Figures 4-8 of a :func:`reproduce` output: ``{file name: matplotlib Figure}``."""
+    """Figures 4-8 of a `reproduce` output: ``{file name: matplotlib Figure}``."""
     from . import plots
 
     t = np.asarray(rep.result.t[0])
@@ -147,7 +152,7 @@ def slack_intervals(t, slack):
 
 def claims(res: Result, summary: list) -> dict:
     """The paper's claims on Figures 5-7 (docs/model.md, "The paper's claims"), each True/False, for the three
-    cases of :data:`PAPER_XI` (``res`` batched ``(3, steps, ...)``, ``summary`` from :func:`summarize`)."""
+    cases of `PAPER_XI` (``res`` batched ``(3, steps, ...)``, ``summary`` from `summarize`)."""
     s05, s10, s15 = summary
     t = np.asarray(res.t[0])
     rising = []
@@ -176,16 +181,18 @@ def summarize(res: Result, xis, reson) -> list:
         slack = np.asarray(res.slack[c])
         Mt = np.asarray(res.torque_top[c])
         intervals = [slack_intervals(t, slack[:, i]) for i in range(slack.shape[1])]
-        out.append({
-            "xi": float(xi),
-            "tension_bottom_min_N": T[late].min(axis=0).tolist(),
-            "tension_bottom_max_N": T[late].max(axis=0).tolist(),
-            "peak_tension_difference_N": float(np.abs(T[late, 0] - T[late, 1]).max()),
-            "slack_fraction": slack.mean(axis=0).tolist(),
-            "slack_intervals_s": intervals,
-            "slack_episodes": [len(x) for x in intervals],
-            "torque_top_start_Nm": Mt[0].tolist(),
-            "torque_top_end_Nm": Mt[-1].tolist(),
-            "resonance_times_s": [r["time_s"] for r in reson],
-        })
+        out.append(
+            {
+                "xi": float(xi),
+                "tension_bottom_min_N": T[late].min(axis=0).tolist(),
+                "tension_bottom_max_N": T[late].max(axis=0).tolist(),
+                "peak_tension_difference_N": float(np.abs(T[late, 0] - T[late, 1]).max()),
+                "slack_fraction": slack.mean(axis=0).tolist(),
+                "slack_intervals_s": intervals,
+                "slack_episodes": [len(x) for x in intervals],
+                "torque_top_start_Nm": Mt[0].tolist(),
+                "torque_top_end_Nm": Mt[-1].tolist(),
+                "resonance_times_s": [r["time_s"] for r in reson],
+            }
+        )
     return out

@@ -1,4 +1,4 @@
-"""The recorded response of a simulation (:class:`Result`) and its divergence checks."""
+"""The recorded response of a simulation (`Result`) and its divergence checks."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ DIVERGENCE_FACTOR = 1e3
 class Result(NamedTuple):
     """Recorded response; ``steps`` = recorded samples (t = 0 included). SI units.
 
-    Batched results (from :func:`jaxhoist.sweep`) carry leading batch axes on every field.
+    Batched results (from `jaxhoist.sweep`) carry leading batch axes on every field.
 
     Attributes:
         t: ``(steps,)`` time [s].
@@ -35,7 +35,7 @@ class Result(NamedTuple):
         deviation: ``(steps, k)`` upper-end displacement e_i(t) [m].
         constraint_residual: ``(steps,)`` max |G Q - b| over the exact rows [m or rad].
         valid: ``(steps,)`` bool: the state is finite and every tension within
-            ``DIVERGENCE_FACTOR`` x the largest static tension; see :attr:`status`.
+            ``DIVERGENCE_FACTOR`` x the largest static tension; see `status`.
     """
 
     t: jnp.ndarray
@@ -65,13 +65,13 @@ class Result(NamedTuple):
         return jnp.where(jnp.any(bad, axis=-1), t_bad, jnp.nan)
 
     def to_csv(self, path, **kwargs):
-        """Write this (single-design) result as CSV; see :func:`jaxhoist.export.to_csv`."""
+        """Write this (single-design) result as CSV; see `jaxhoist.export.to_csv`."""
         from .export import to_csv
 
         return to_csv(self, path, **kwargs)
 
     def to_xarray(self, case: dict | None = None):
-        """This result as an ``xarray.Dataset``; see :func:`jaxhoist.export.to_xarray`."""
+        """This result as an ``xarray.Dataset``; see `jaxhoist.export.to_xarray`."""
         from .export import to_xarray
 
         return to_xarray(self, case)
@@ -102,9 +102,18 @@ def raise_if_diverged(res: Result) -> None:
         )
 
 
-#: Fields whose derivatives a diverged run poisons (see :func:`guard_gradients`).
-DIFFERENTIABLE_FIELDS = ("tension_bottom", "tension_top", "torque_top", "torque_bottom", "conveyance_disp",
-                         "conveyance_acc", "mask", "deviation", "constraint_residual")
+#: Fields whose derivatives a diverged run poisons (see `guard_gradients`).
+DIFFERENTIABLE_FIELDS = (
+    "tension_bottom",
+    "tension_top",
+    "torque_top",
+    "torque_bottom",
+    "conveyance_disp",
+    "conveyance_acc",
+    "mask",
+    "deviation",
+    "constraint_residual",
+)
 
 
 @jax.custom_jvp

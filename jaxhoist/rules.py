@@ -1,7 +1,7 @@
 """Design checks of a simulated run against user-set limits: pass/fail with a margin.
 
 Each rule is a frozen dataclass holding its thresholds, a description and a note on where the
-threshold comes from; ``rule.check(res, params, profile)`` returns a :class:`RuleResult` (or
+threshold comes from; ``rule.check(res, params, profile)`` returns a `RuleResult` (or
 ``None`` when the rule does not apply to the run, e.g. the brake band outside an emergency stop).
 The defaults are common practice or plain user choices, not the values of any particular code:
 set the thresholds your project's regulations require.
@@ -12,6 +12,7 @@ value to the limit relative to the limit, on the safe side:
 The slack rule, whose limit is a fraction of the static share that may be 0, uses
 ``value - limit`` (both already relative to the static share).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -54,12 +55,20 @@ class RuleResult:
 
     def to_dict(self) -> dict:
         """Plain JSON-able dictionary (non-finite numbers become None)."""
+
         def clean(x):
             return None if x is None or not math.isfinite(x) else float(x)
 
-        return {"name": self.name, "passed": bool(self.passed), "value": clean(self.value),
-                "limit": clean(self.limit), "margin": clean(self.margin), "time": clean(self.time),
-                "unit": self.unit, "detail": self.detail}
+        return {
+            "name": self.name,
+            "passed": bool(self.passed),
+            "value": clean(self.value),
+            "limit": clean(self.limit),
+            "margin": clean(self.margin),
+            "time": clean(self.time),
+            "unit": self.unit,
+            "detail": self.detail,
+        }
 
 
 def _result(name, value, limit, margin, time, unit="-", detail="") -> RuleResult:
@@ -77,9 +86,16 @@ class Rule:
     description: str = ""
     source_note: str = ""
 
-    def check(self, res: Result, params: HoistParams, profile: Any, *, breaking_force: Any = None,
-              emergency_stop: bool | None = None) -> RuleResult | None:
-        """Evaluate on one (unbatched) run; returns a :class:`RuleResult`, or None when not applicable."""
+    def check(
+        self,
+        res: Result,
+        params: HoistParams,
+        profile: Any,
+        *,
+        breaking_force: Any = None,
+        emergency_stop: bool | None = None,
+    ) -> RuleResult | None:
+        """Evaluate on one (unbatched) run; returns a `RuleResult`, or None when not applicable."""
         raise NotImplementedError
 
 
@@ -89,16 +105,24 @@ class TensionDeviationRule(Rule):
 
     name: str = "tension-deviation"
     description: str = "every rope's tension at the conveyance within the limit of the mean of all ropes"
-    source_note: str = ("Many multi-rope hoist practices bound each rope's tension within 10 % of the mean; "
-                        "the limit is a user choice, not a code value.")
+    source_note: str = (
+        "Many multi-rope hoist practices bound each rope's tension within 10 % of the mean; "
+        "the limit is a user choice, not a code value."
+    )
     limit: float = 0.10
     settle: float = SETTLE
 
     def check(self, res, params, profile, *, breaking_force=None, emergency_stop=None):
         dev = metrics.tension_deviation(res, self.settle)
         value = float(dev.overall)
-        return _result(self.name, value, self.limit, (self.limit - value) / self.limit, dev.time,
-                       detail=f"largest on rope {int(dev.rope) + 1}")
+        return _result(
+            self.name,
+            value,
+            self.limit,
+            (self.limit - value) / self.limit,
+            dev.time,
+            detail=f"largest on rope {int(dev.rope) + 1}",
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,8 +149,7 @@ class SlackRule(Rule):
             first = min((iv[0][0], i) for i, iv in enumerate(episodes.intervals) if iv)
             detail += f"; {count} slack episode(s), the first on rope {first[1] + 1} at {first[0]:.3f} s"
             margin = min(margin, 0.0)
-        return _result(self.name, value, self.min_fraction, margin, np.asarray(low.time)[rope],
-                       detail=detail)
+        return _result(self.name, value, self.min_fraction, margin, np.asarray(low.time)[rope], detail=detail)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,8 +167,14 @@ class TightRopeRule(Rule):
         factor = np.asarray(dyn.factor)
         rope = int(np.argmax(factor))
         value = float(factor[rope])
-        return _result(self.name, value, self.max_factor, (self.max_factor - value) / self.max_factor,
-                       np.asarray(dyn.time)[rope], detail=f"largest on rope {rope + 1}")
+        return _result(
+            self.name,
+            value,
+            self.max_factor,
+            (self.max_factor - value) / self.max_factor,
+            np.asarray(dyn.time)[rope],
+            detail=f"largest on rope {rope + 1}",
+        )
 
 
 def is_emergency_stop(profile: Any) -> bool:
@@ -168,8 +197,10 @@ class BrakeDecelerationRule(Rule):
 
     name: str = "brake-deceleration"
     description: str = "emergency-stop deceleration of the conveyance within the brake band"
-    source_note: str = ("A band of 1.5 to 3.7 m/s^2 is common practice for conveyances carrying persons; "
-                        "set the band your regulations require (e.g. other limits for skips).")
+    source_note: str = (
+        "A band of 1.5 to 3.7 m/s^2 is common practice for conveyances carrying persons; "
+        "set the band your regulations require (e.g. other limits for skips)."
+    )
     lower: float = 1.5
     upper: float = 3.7
 
@@ -193,10 +224,24 @@ class BrakeDecelerationRule(Rule):
         low = (mean - self.lower) / self.lower
         high = (self.upper - peak) / self.upper
         if low <= high:
-            return _result(self.name, mean, self.lower, low, t_brake, "m/s^2",
-                           f"mean deceleration while braking (from {t_brake:.3f} s); peak {peak:.3g} m/s^2")
-        return _result(self.name, peak, self.upper, high, cm.peak_deceleration_time, "m/s^2",
-                       f"peak deceleration of the conveyance; mean while braking {mean:.3g} m/s^2")
+            return _result(
+                self.name,
+                mean,
+                self.lower,
+                low,
+                t_brake,
+                "m/s^2",
+                f"mean deceleration while braking (from {t_brake:.3f} s); peak {peak:.3g} m/s^2",
+            )
+        return _result(
+            self.name,
+            peak,
+            self.upper,
+            high,
+            cm.peak_deceleration_time,
+            "m/s^2",
+            f"peak deceleration of the conveyance; mean while braking {mean:.3g} m/s^2",
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,8 +250,10 @@ class SafetyFactorRule(Rule):
 
     name: str = "safety-factor"
     description: str = "every rope's breaking force over its peak tension at least the minimum"
-    source_note: str = ("User choice (5.0 by default): the required static/dynamic factor depends on the "
-                        "code, the hoist type and whether persons ride; enter your code's value.")
+    source_note: str = (
+        "User choice (5.0 by default): the required static/dynamic factor depends on the "
+        "code, the hoist type and whether persons ride; enter your code's value."
+    )
     minimum: float = 5.0
     settle: float = SETTLE
 
@@ -218,13 +265,20 @@ class SafetyFactorRule(Rule):
         peak = metrics.peak_tension_per_rope(res, self.settle, "both")
         rope = int(np.argmin(sf))
         value = float(sf[rope])
-        return _result(self.name, value, self.minimum, (value - self.minimum) / self.minimum,
-                       np.asarray(peak.time)[rope], detail=f"lowest on rope {rope + 1}")
+        return _result(
+            self.name,
+            value,
+            self.minimum,
+            (value - self.minimum) / self.minimum,
+            np.asarray(peak.time)[rope],
+            detail=f"lowest on rope {rope + 1}",
+        )
 
 
 #: The rule classes by name (for configuration files).
-RULES = {cls.name: cls for cls in (TensionDeviationRule, SlackRule, TightRopeRule, BrakeDecelerationRule,
-                                     SafetyFactorRule)}
+RULES = {
+    cls.name: cls for cls in (TensionDeviationRule, SlackRule, TightRopeRule, BrakeDecelerationRule, SafetyFactorRule)
+}
 
 
 def default_rules() -> tuple[Rule, ...]:
@@ -255,19 +309,27 @@ def rules_from_config(config: dict) -> tuple[Rule, ...]:
     return tuple(out)
 
 
-def check_all(res: Result, params: HoistParams, profile: Any, rules: Any = None, breaking_force: Any = None,
-              emergency_stop: bool | None = None) -> list[RuleResult]:
-    """Evaluate ``rules`` (default :func:`default_rules`) on one run; rules that do not apply are left out.
+def check_all(
+    res: Result,
+    params: HoistParams,
+    profile: Any,
+    rules: Any = None,
+    breaking_force: Any = None,
+    emergency_stop: bool | None = None,
+) -> list[RuleResult]:
+    """Evaluate ``rules`` (default `default_rules`) on one run; rules that do not apply are left out.
 
     Args:
         res: a single (unbatched) ``Result``.
         params: its ``HoistParams``; profile: its hoisting profile.
-        rules: an iterable of :class:`Rule`.
+        rules: an iterable of `Rule`.
         breaking_force: the ropes' breaking force [N] (scalar or ``(k,)``) for the safety factor.
         emergency_stop: force the brake band on (True) or off (False); None detects it from the profile.
     """
     if np.ndim(res.t) != 1:
         raise ValueError("check_all takes a single run; index a batched Result first")
-    results = (rule.check(res, params, profile, breaking_force=breaking_force, emergency_stop=emergency_stop)
-               for rule in (default_rules() if rules is None else rules))
+    results = (
+        rule.check(res, params, profile, breaking_force=breaking_force, emergency_stop=emergency_stop)
+        for rule in (default_rules() if rules is None else rules)
+    )
     return [r for r in results if r is not None]

@@ -1,4 +1,4 @@
-"""Static solver choices: :class:`SolverConfig`, its validation and the integrator constants."""
+"""Static solver choices: `SolverConfig`, its validation and the integrator constants."""
 
 from __future__ import annotations
 
@@ -24,10 +24,7 @@ def is_int(x) -> bool:
 def is_positive(x) -> bool:
     """True for a finite real number > 0 (not a bool)."""
     return bool(
-        isinstance(x, (int, float, np.floating, np.integer))
-        and not isinstance(x, bool)
-        and math.isfinite(x)
-        and x > 0
+        isinstance(x, (int, float, np.floating, np.integer)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
     )
 
 
@@ -55,7 +52,7 @@ class SolverConfig:
         integrator: "newmark" (Newmark-beta with beta, gamma; the default) or
             "generalized_alpha" (Chung-Hulbert 1993, second order, high-frequency dissipation
             set by rho_inf; its own beta and gamma override the fields; see
-            :mod:`jaxhoist.newmark`). Both use the matrices at t_{n+1} and enforce the
+            `jaxhoist.newmark`). Both use the matrices at t_{n+1} and enforce the
             constraints exactly at t_{n+1}.
         rho_inf: Spectral radius at infinity of "generalized_alpha", in [0, 1]: 1 is
             average-acceleration Newmark (reproduced to round-off), smaller damps the

@@ -18,11 +18,19 @@ import jax
 import jax.numpy as jnp
 
 from . import constraints as cons
-from .assembly import Layout, assemble, integral_basis, load_matrix
+from .assembly import System, Layout, assemble, integral_basis, load_matrix
 from .contact import new_mask, smooth_contact_system, smooth_step
 from .kkt import DENSE_ROPE_MAX, KKTFactor, factor, project, solve_kkt
-from .newmark import algorithmic_acceleration, alpha_predict, compliance, consistent_acceleration, correct
-from .newmark import dynamic_load, step_acceleration, step_matrix
+from .newmark import (
+    algorithmic_acceleration,
+    alpha_predict,
+    compliance,
+    consistent_acceleration,
+    correct,
+    dynamic_load,
+    step_acceleration,
+    step_matrix,
+)
 from .recording import record
 from .result import Result
 from .solver import SolverConfig, coefficients
@@ -30,6 +38,7 @@ from .solver import SolverConfig, coefficients
 #: Jumps of a(t) closer than this to a grid time [s] count as on the grid (the one-sided
 #: limits of the profiles are taken this far from the jump).
 JUMP_TOLERANCE = 1e-9
+DENSE_LOAD = True
 
 
 class State(NamedTuple):
@@ -61,7 +70,7 @@ class Frame(NamedTuple):
     computed once for the whole batch."""
 
     length: jnp.ndarray
-    system: tuple
+    system: System
     b: jnp.ndarray
     db: jnp.ndarray
     ddb: jnp.ndarray
@@ -137,7 +146,7 @@ def frame(params, profile, dev, cfg: SolverConfig, ctx: Context, t, dt, side: in
     comp = jnp.concatenate([jnp.ones(2 * k), compliance(stiff, dt, co.beta_eff), jnp.ones(k)])
     system = assemble(params, l, v, a, cfg.n_elements, ctx.basis, cfg.formulation)
     fac = factor(step_matrix(system, dt, co.beta_eff, co.gamma_eff), ctx.shared) if factored else None
-    ck = load_matrix(system.C, system.K) if factored and cfg.n_elements <= DENSE_ROPE_MAX else None
+    ck = load_matrix(system.C, system.K) if factored and DENSE_LOAD and cfg.n_elements <= DENSE_ROPE_MAX else None
     return Frame(l, system, cons.rhs(e), cons.rhs(de), cons.rhs(dde), e, comp, fac, ck)
 
 
@@ -165,9 +174,9 @@ def plans(params, profile, dev, cfg: SolverConfig, ctx: Context, i0, count: int)
     """
     pl = jax.vmap(lambda j: plan(params, profile, dev, cfg, ctx, i0 + j, factored=False))(jnp.arange(count))
     co = coefficients(cfg)
-    fac = factor(step_matrix(pl.frame.system, cfg.dt, co.beta_eff, co.gamma_eff), ctx.shared)
+    fac = factor(step_matrix(pl.frame.system, cfg.dt, co.beta_eff, co.gamma_eff), ctx.shared, unroll=True)
     sys_ = pl.frame.system
-    ck = jax.vmap(load_matrix)(sys_.C, sys_.K) if cfg.n_elements <= DENSE_ROPE_MAX else None
+    ck = jax.vmap(load_matrix)(sys_.C, sys_.K) if DENSE_LOAD and cfg.n_elements <= DENSE_ROPE_MAX else None
     return pl._replace(frame=pl.frame._replace(factor=fac, ck=ck))
 
 
@@ -182,8 +191,9 @@ def restart_accelerations(params, cfg: SolverConfig, ctx: Context, fr: Frame, Q,
     return consistent_acceleration(system, rows, fr.ddb, Q, V, dt, coefficients(cfg).beta_eff, fac)
 
 
-def substep(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, t1, dt,
-            fr: Frame | None = None, jump=None) -> State:
+def substep(
+    params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, t1, dt, fr: Frame | None = None, jump=None
+) -> State:
     """One constrained step of length ``dt`` [s] ending at ``t1`` [s]: step, mask, impact, restart.
 
     ``fr``, ``jump``: the step's :class:`Frame` (left limit at ``t1``, factored) and whether
@@ -223,8 +233,10 @@ def substep(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State,
             # Plastic impact at re-attachment: project positions and velocities onto the active
             # constraints with the mass metric (momentum-conserving).
             w1 = cons.row_weights(mask)
-            Qr = jnp.where(reattach, project(mass, G, w1, Q1, fr_r.b)[0], Q1)
-            Vr = jnp.where(reattach, project(mass, G, w1, V1, fr_r.db)[0], V1)
+            # Positions and velocities in one (vmapped) solve: one copy of it in the program.
+            new = jax.vmap(lambda x, target: project(mass, G, w1, x, target)[0])(jnp.stack([Q1, V1]),
+                                                                              jnp.stack([fr_r.b, fr_r.db]))
+            Qr, Vr = jnp.where(reattach, new[0], Q1), jnp.where(reattach, new[1], V1)
         A_r, lam_r = restart_accelerations(params, cfg, ctx, fr_r, Qr, Vr, mask, dt, mass)
         # A restart resets the algorithmic acceleration too.
         return Qr, Vr, jnp.where(restart, A_r, A1), jnp.where(restart, A_r, A_alg1), jnp.where(restart, lam_r, lam)

@@ -1,4 +1,5 @@
 """Where the time of one simulation step goes (``jaxhoist simulate --timing``)."""
+
 from __future__ import annotations
 
 import time
@@ -18,8 +19,9 @@ from .solver import SolverConfig, coefficients, is_int
 from .stepping import frame, prepare, sample, step
 
 
-def time_step(params: HoistParams, profile, deviation: DriveDeviation, config: SolverConfig | None = None,
-              *, repeats: int = 200) -> dict:
+def time_step(
+    params: HoistParams, profile, deviation: DriveDeviation, config: SolverConfig | None = None, *, repeats: int = 200
+) -> dict:
     """Where the time of one step goes, measured on the run's actual inputs.
 
     ``us_per_call`` (and ``fraction_of_step``, relative to one full step) of
@@ -47,6 +49,7 @@ def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: in
 
     def chained(setup, body, x0):
         """jit: ``setup`` once, then ``repeats`` chained calls of ``body(setup_output, x)``."""
+
         def run(params, profile, dev, state, x0):
             ctx, dev = prepare(params, profile, dev, cfg)
             fixed = setup(params, profile, dev, ctx, state)
@@ -94,10 +97,12 @@ def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: in
         return _total(sample(params, profile, dev, cfg, ctx, state._replace(Q=state.Q + eps * x), cfg.dt))
 
     zero = jnp.zeros(())
-    us = {"assemble": chained(assemble_setup, assemble_body, zero),
-          "solve_kkt": chained(kkt_setup, kkt_body, zero),
-          "step": chained(step_setup, step_body, (state, jnp.asarray(0, dtype=jnp.int64))),
-          "record": chained(record_setup, record_body, zero)}
+    us = {
+        "assemble": chained(assemble_setup, assemble_body, zero),
+        "solve_kkt": chained(kkt_setup, kkt_body, zero),
+        "step": chained(step_setup, step_body, (state, jnp.asarray(0, dtype=jnp.int64))),
+        "record": chained(record_setup, record_body, zero),
+    }
     us["rest"] = us["step"] - us["assemble"] - us["solve_kkt"]
     n_steps = n_rec * cfg.record_every
     t0 = time.perf_counter()
@@ -106,15 +111,24 @@ def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: in
     res = []
     run_s = _best_time(lambda: res.append(compiled(params, profile, deviation)) or res[-1], 3, budget=2.0)
     res = res[-1]
-    out = {"us_per_call": us, "fraction_of_step": {k: v / us["step"] for k, v in us.items()},
-           "repeats": repeats, "n_steps": n_steps, "compile_s": compile_s, "run_s": run_s,
-           "steps_per_s": n_steps / run_s, "run_us_per_step": 1e6 * run_s / n_steps}
+    out = {
+        "us_per_call": us,
+        "fraction_of_step": {k: v / us["step"] for k, v in us.items()},
+        "repeats": repeats,
+        "n_steps": n_steps,
+        "compile_s": compile_s,
+        "run_s": run_s,
+        "steps_per_s": n_steps / run_s,
+        "run_us_per_step": 1e6 * run_s / n_steps,
+    }
     return out, res
 
 
 def _total(tree):
     """Sum of every float entry of ``tree``: uses all outputs, so none is dead code."""
-    leaves = [jnp.sum(x) for x in map(jnp.asarray, jax.tree_util.tree_leaves(tree)) if jnp.issubdtype(x.dtype, jnp.floating)]
+    leaves = [
+        jnp.sum(x) for x in map(jnp.asarray, jax.tree_util.tree_leaves(tree)) if jnp.issubdtype(x.dtype, jnp.floating)
+    ]
     return sum(leaves)
 
 

@@ -16,31 +16,35 @@ that share parameters), and one factorisation serves any number of right-hand si
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import os
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-BARRIERS = bool(int(os.environ.get('JH_BARRIER', '1')))
+BARRIERS = bool(int(os.environ.get("JH_BARRIER", "1")))
 
 
-def mm(a, b):
+def mm(a, b, unroll: bool = False):
     """Batched small matrix product, entries major: ``(p, q, *b) x (q, r, *b) -> (p, r, *b)``.
 
-    Batch axes broadcast (one factor against many right-hand sides). The contraction is
-    unrolled into q multiply-adds: one fused elementwise loop, 3-9x faster on XLA's CPU
-    backend than a multiply-reduce or a batched dot at these sizes (measured).
+    Batch axes broadcast (one factor against many right-hand sides). ``unroll``: write the
+    contraction as q multiply-adds, one fused elementwise loop: 3-9x faster on XLA's CPU
+    backend than the multiply-reduce at these sizes (measured), for ~6x the program size:
+    for the hot, vectorised factorisations; the compact form everywhere else.
     """
+    if not unroll:
+        return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
     out = a[:, 0, None] * b[None, 0]
     for q in range(1, a.shape[1]):
         out = out + a[:, q, None] * b[None, q]
     return out
 
 
-def mm_blocks(a, b):
+def mm_blocks(a, b, unroll: bool = False):
     """:func:`mm` for each block of a tridiagonal: ``(m, p, q, *b) x (m, q, r, *b) -> (m, p, r, *b)``."""
+    if not unroll:
+        return jnp.sum(a[:, :, :, None] * b[:, None, :, :], axis=2)
     out = a[:, :, 0, None] * b[:, None, 0]
     for q in range(1, a.shape[2]):
         out = out + a[:, :, q, None] * b[:, None, q]
@@ -82,8 +86,8 @@ def gauss_jordan(A, B):
     shape = jnp.broadcast_shapes(A.shape[2:], B.shape[2:])
     M = jnp.concatenate([jnp.broadcast_to(A, A.shape[:2] + shape), jnp.broadcast_to(B, B.shape[:2] + shape)], axis=1)
     for i in range(s):
-        pivot = M[i:i + 1] / M[i:i + 1, i:i + 1]
-        M = M - (M[:, i:i + 1] - _unit(s, i, M.ndim, M.dtype)) * pivot
+        pivot = M[i : i + 1] / M[i : i + 1, i : i + 1]
+        M = M - (M[:, i : i + 1] - _unit(s, i, M.ndim, M.dtype)) * pivot
     return M[:, s:]
 
 
@@ -92,8 +96,8 @@ def _gauss_jordan_blocks(A, B):
     s = A.shape[1]
     M = jnp.concatenate([A, B], axis=2)
     for i in range(s):
-        pivot = M[:, i:i + 1] / M[:, i:i + 1, i:i + 1]
-        M = M - (M[:, :, i:i + 1] - _unit(s, i, M.ndim - 1, M.dtype)) * pivot
+        pivot = M[:, i : i + 1] / M[:, i : i + 1, i : i + 1]
+        M = M - (M[:, :, i : i + 1] - _unit(s, i, M.ndim - 1, M.dtype)) * pivot
     return M[:, :, s:]
 
 
@@ -160,13 +164,14 @@ def _next(x):
     return jnp.concatenate([x[1:], jnp.zeros_like(x[:1])], axis=0)
 
 
-def cyclic_factor(L, D, U) -> CyclicFactor:
+def cyclic_factor(L, D, U, unroll: bool = False) -> CyclicFactor:
     """Factor ``L_j x_{j-1} + D_j x_j + U_j x_{j+1}`` for j = 0..m-1 (L_0 = U_{m-1} = 0).
 
     Args:
         L, D, U: ``(m, s, s, *batch)``. Block Gauss elimination without pivoting: the blocks
             must be diagonally dominant or positive-definite-like (rope matrices with the upper
             end fixed: mass plus stiffness, or either alone).
+        unroll: Unrolled products (:func:`mm`): faster, larger program.
 
     Returns:
         The :class:`CyclicFactor`: ``ceil(log2 m)`` vectorised levels, O(m) work, no loop over
@@ -181,38 +186,39 @@ def cyclic_factor(L, D, U) -> CyclicFactor:
         Lo, Do, Uo = L[1::2], D[1::2], U[1::2]
         eye = jnp.broadcast_to(identity(s, Do.shape[3:], D.dtype), Do.shape)
         Y = _gauss_jordan_blocks(Do, jnp.concatenate([Lo, Uo, eye], axis=2))
-        DL, DU, Dinv = Y[:, :, :s], Y[:, :, s:2 * s], Y[:, :, 2 * s:]
+        DL, DU, Dinv = Y[:, :, :s], Y[:, :, s : 2 * s], Y[:, :, 2 * s :]
         levels.append(Level(Le, Ue, DL, DU, Dinv))
-        L = -mm_blocks(Le, _left(DL))
-        D = De - mm_blocks(Le, _left(DU)) - mm_blocks(Ue, DL)
-        U = -mm_blocks(Ue, DU)
-        if BARRIERS:
+        L = -mm_blocks(Le, _left(DL), unroll)
+        D = De - mm_blocks(Le, _left(DU), unroll) - mm_blocks(Ue, DL, unroll)
+        U = -mm_blocks(Ue, DU, unroll)
+        if unroll:
             L, D, U = materialize((L, D, U))
     return CyclicFactor(tuple(levels), inverse(D[0]))
 
 
-def cyclic_solve(factor: CyclicFactor, B):
+def cyclic_solve(factor: CyclicFactor, B, unroll: bool = False):
     """Solve with a :func:`cyclic_factor`: ``B`` ``(m, s, r, *batch)`` -> X of the same shape.
 
     The factor's batch axes broadcast against ``B``'s (one factor, many right-hand sides).
+    ``unroll``: see :func:`mm`.
     """
-    return _apply(factor.levels, factor.last, B)
+    return _apply(factor.levels, factor.last, B, unroll)
 
 
-def _apply(levels, last, B):
+def _apply(levels, last, B, unroll):
     m = B.shape[0]
     if not levels:
-        return mm(last, B[0])[None]
+        return mm(last, B[0], unroll)[None]
     if m % 2:
-        return _apply(levels, last, _pad(B))[:m]
+        return _apply(levels, last, _pad(B), unroll)[:m]
     lv = levels[0]
     Be, Bo = B[0::2], B[1::2]
-    DB = mm_blocks(lv.Dinv, Bo)
-    Bn = Be - mm_blocks(lv.Le, _left(DB)) - mm_blocks(lv.Ue, DB)
-    if BARRIERS:
+    DB = mm_blocks(lv.Dinv, Bo, unroll)
+    Bn = Be - mm_blocks(lv.Le, _left(DB), unroll) - mm_blocks(lv.Ue, DB, unroll)
+    if unroll:
         DB, Bn = materialize((DB, Bn))
-    Xe = _apply(levels[1:], last, Bn)
-    Xo = DB - mm_blocks(lv.DL, Xe) - mm_blocks(lv.DU, _next(Xe))
+    Xe = _apply(levels[1:], last, Bn, unroll)
+    Xo = DB - mm_blocks(lv.DL, Xe, unroll) - mm_blocks(lv.DU, _next(Xe), unroll)
     return jnp.stack([Xe, Xo], axis=1).reshape((2 * Xe.shape[0],) + Xe.shape[1:])
 
 
@@ -222,6 +228,7 @@ def block_tridiagonal_solve(L, D, U, B):
     Usual layout: L, D, U ``(..., m, s, s)``, B ``(..., m, s, r)``; returns X ``(..., m, s, r)``
     (factor and solve in one call; the work runs entries major).
     """
+
     def em(x):  # (..., m, s, r) -> (m, s, r, ...)
         return jnp.moveaxis(x, (-3, -2, -1), (0, 1, 2))
 

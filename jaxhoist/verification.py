@@ -21,6 +21,7 @@ Energy: for a frozen length the discrete energy E = V^T M V / 2 + Q^T K Q / 2 - 
 under average-acceleration Newmark and exactly (round-off) for symmetric M, K and constant
 constraints, E_{n+1} - E_n = -dt Vbar^T C Vbar with Vbar = (V_n + V_{n+1}) / 2.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -34,9 +35,8 @@ from .assembly import Layout, assemble, integral_basis, node_sum
 from .elements import gauss_legendre, shape
 from .newmark import Kinematics, consistent_acceleration, newmark_coefficients
 from .newmark import step as newmark_step
-from .stepping import frame, initial_state, prepare, step
 from .params import ROPE_FIELDS
-
+from .stepping import frame, initial_state, prepare, step
 
 MANUFACTURED_KINDS = ("wave", "quadratic")
 
@@ -129,8 +129,8 @@ def _strong_form(sol: Manufactured, rope, params, t):
 
     Du2, Dth2 = material2(sol.u), material2(sol.theta)
     # d/dx T_c = -rho g and d/dx M_c = -rho g Qc / Qa (eqs. 4-5) cancel or remain in the forcing.
-    f_u = lambda x: rho * (a + Du2(x)) - jax.grad(S_u)(x)  # noqa: E731
-    f_th = lambda x: J * Dth2(x) + rho * g * Qc / Qa - jax.grad(S_th)(x)  # noqa: E731
+    f_u = lambda x: rho * (a + Du2(x)) - jax.grad(S_u)(x)
+    f_th = lambda x: J * Dth2(x) + rho * g * Qc / Qa - jax.grad(S_th)(x)
     return f_u, f_th, T0 + S_u(l), T0 * Qc / Qa + S_th(l), l
 
 
@@ -175,8 +175,16 @@ class MMSError(NamedTuple):
         return jnp.maximum(self.u, self.theta)
 
 
-def manufactured_error(params, sol: Manufactured, formulation: str, n_elements: int, dt: float,
-                       t_end: float, beta: float = 0.25, gamma: float = 0.5) -> MMSError:
+def manufactured_error(
+    params,
+    sol: Manufactured,
+    formulation: str,
+    n_elements: int,
+    dt: float,
+    t_end: float,
+    beta: float = 0.25,
+    gamma: float = 0.5,
+) -> MMSError:
     """Run the manufactured problem in ``formulation`` and return the relative nodal errors.
 
     Uses the simulator's assembly, constraint matrix and constrained Newmark step; only the
@@ -198,15 +206,15 @@ def _manufactured_error_impl(params, sol, formulation, n, dt, steps, beta, gamma
     P = layout.per_rope
 
     def top(t):
-        return cons.rhs(jnp.full((k,), sol.u(0.0, t))).at[k:2 * k].set(sol.theta(0.0, t))
+        return cons.rhs(jnp.full((k,), sol.u(0.0, t))).at[k : 2 * k].set(sol.theta(0.0, t))
 
     def forced_frame(t):
         l, v, a = sol.kinematics(t)
         system = assemble(params, l, v, a, n, basis, formulation)
-        F = system.F.at[: k * P].add(_manufactured_forcing(params, sol, n, t)).at[k * P:].set(0.0)
+        F = system.F.at[: k * P].add(_manufactured_forcing(params, sol, n, t)).at[k * P :].set(0.0)
         return system._replace(F=F), cons.ConstraintRows(G, top(t), w, comp)
 
-    exact = lambda t: _exact_state(sol, layout, t)  # noqa: E731
+    exact = lambda t: _exact_state(sol, layout, t)
     ddtop = jax.jacfwd(jax.jacfwd(top))
     sys0, rows0 = forced_frame(0.0)
     Q0, V0 = exact(0.0), jax.jacfwd(exact)(0.0)
@@ -230,11 +238,11 @@ def _manufactured_error_impl(params, sol, formulation, n, dt, steps, beta, gamma
     return MMSError(jnp.max(eu) / scale_u, jnp.max(et) / scale_th)
 
 
-_manufactured_error = jax.jit(_manufactured_error_impl,
-                              static_argnames=("formulation", "n", "steps", "beta", "gamma"))
+_manufactured_error = jax.jit(_manufactured_error_impl, static_argnames=("formulation", "n", "steps", "beta", "gamma"))
 
 
 # --- discrete energy ---------------------------------------------------------------------------
+
 
 def energy(system, Q, V):
     """Discrete energy V^T M V / 2 + Q^T K Q / 2 - F^T Q [J] of a frozen system (K symmetric)."""
@@ -251,7 +259,7 @@ def trajectory(params, profile, deviation, config, n_steps: int):
     """Full states of ``n_steps`` simulator steps: Q, V, A each ``(n_steps + 1, D)``, and the
     system matrices at t = 0 (for a frozen profile, those of every step).
 
-    Runs the simulator's own initial state and step (:mod:`jaxhoist.stepping`), for verification.
+    Runs the simulator's own initial state and step (`jaxhoist.stepping`), for verification.
     """
     return _trajectory(params, profile, deviation, config, n_steps)
 
@@ -265,7 +273,7 @@ def _trajectory_impl(params, profile, deviation, config, n_steps):
         return s1, (s1.Q, s1.V, s1.A)
 
     _, (Q, V, A) = jax.lax.scan(body, s0, jnp.arange(n_steps, dtype=jnp.int64))
-    cat = lambda x0, xs: jnp.concatenate([x0[None], xs])  # noqa: E731
+    cat = lambda x0, xs: jnp.concatenate([x0[None], xs])
     system = frame(params, profile, dev, config, ctx, 0.0, config.dt, +1).system
     return cat(s0.Q, Q), cat(s0.V, V), cat(s0.A, A), system
 

@@ -7,10 +7,10 @@ import jaxhoist  # noqa: F401  (enables float64 before any test imports jax.nump
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
-import os  # noqa: E402
+import os
 
-import jax  # noqa: E402
-import pytest  # noqa: E402
+import jax
+import pytest
 
 # Many tests compile the same programs (default configurations) in different modules and in
 # both xdist workers: a persistent compilation cache shared by the session's processes (and the

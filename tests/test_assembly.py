@@ -1,4 +1,5 @@
 """Global assembly: the scaled-basis route equals element-by-element quadrature and scatter."""
+
 import numpy as np
 import pytest
 
@@ -18,7 +19,9 @@ def test_scaled_basis_equals_reference_assembly(k, n, formulation):
         for name in "MCK":
             A, B = np.asarray(getattr(fast, name).dense()), np.asarray(getattr(ref, name).dense())
             assert np.abs(A - B).max() <= 1e-14 * np.abs(B).max(), name
-        np.testing.assert_allclose(np.asarray(fast.F), np.asarray(ref.F), rtol=0, atol=1e-14 * float(np.abs(ref.F).max()))
+        np.testing.assert_allclose(
+            np.asarray(fast.F), np.asarray(ref.F), rtol=0, atol=1e-14 * float(np.abs(ref.F).max())
+        )
 
 
 def test_block_structure_and_layout():
@@ -28,7 +31,7 @@ def test_block_structure_and_layout():
     M = np.asarray(s.M.dense())
     assert M.shape == (lay.size, lay.size)
     # Ropes are not coupled to each other or to the conveyance in M, C, K (only via constraints).
-    assert np.all(M[: lay.per_rope, lay.per_rope: 2 * lay.per_rope] == 0)
+    assert np.all(M[: lay.per_rope, lay.per_rope : 2 * lay.per_rope] == 0)
     # Total rope mass: 1^T M_uu 1 = rho l for each rope.
     ones = np.zeros(lay.size)
     ones[lay.u(0, np.arange(lay.nodes))] = 1.0
@@ -46,8 +49,12 @@ def test_element_form_products_and_node_sums_match_dense():
         x = np.random.default_rng(n).normal(size=Layout(2, n).size)
         for name in "MCK":
             B = getattr(s, name)
-            np.testing.assert_allclose(np.asarray(B @ x), np.asarray(B.dense()) @ x, rtol=1e-13,
-                                       atol=1e-13 * np.abs(np.asarray(B.dense()) @ x).max())
+            np.testing.assert_allclose(
+                np.asarray(B @ x),
+                np.asarray(B.dense()) @ x,
+                rtol=1e-13,
+                atol=1e-13 * np.abs(np.asarray(B.dense()) @ x).max(),
+            )
         el = np.random.default_rng(7).normal(size=(2, n, 6))
         ref = np.zeros((2, 2 * (2 * n + 1)))
         for i in range(2):

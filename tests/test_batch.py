@@ -1,4 +1,5 @@
 """Batch sweeps: equal to one-at-a-time runs, chunked, sharded over (fake CPU) devices."""
+
 import json
 import os
 import subprocess
@@ -25,7 +26,9 @@ def test_sweep_equals_single_runs_and_chunks(paper_params, paper_profile):
     assert res.tension_bottom.shape == (5, 1401, 2)
     for i in (0, 3, 4):
         one = jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=float(xs[i])), cfg)
-        np.testing.assert_allclose(np.asarray(res.tension_bottom[i]), np.asarray(one.tension_bottom), rtol=1e-10, atol=1e-6)
+        np.testing.assert_allclose(
+            np.asarray(res.tension_bottom[i]), np.asarray(one.tension_bottom), rtol=1e-10, atol=1e-6
+        )
         np.testing.assert_array_equal(np.asarray(res.slack[i]), np.asarray(one.slack))
     slack = np.asarray(res.slack[:, :, 1])
     assert slack[4].any() and not slack[3].any()
@@ -50,11 +53,16 @@ def test_per_rope_fields_are_never_taken_as_a_batch(paper_params, paper_profile)
     devs = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=xi)
     res = jh.sweep(paper_params, paper_profile, devs, cfg)
     for b in range(2):
-        one = jh.simulate(paper_params, paper_profile,
-                          jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=xi[b]), cfg)
+        one = jh.simulate(
+            paper_params,
+            paper_profile,
+            jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=xi[b]),
+            cfg,
+        )
         # the whole history, not just t = 0
-        np.testing.assert_allclose(np.asarray(res.tension_bottom[b]), np.asarray(one.tension_bottom),
-                                   rtol=1e-10, atol=1e-6)
+        np.testing.assert_allclose(
+            np.asarray(res.tension_bottom[b]), np.asarray(one.tension_bottom), rtol=1e-10, atol=1e-6
+        )
 
 
 def test_sweep_validates_batched_values(paper_params, paper_profile):

@@ -1,4 +1,5 @@
 """Case files (jaxhoist.casefile): every kind of profile in TOML, nesting, merging, round trips through outputs."""
+
 import json
 import tomllib
 from pathlib import Path
@@ -41,7 +42,7 @@ def uncommented(text, label):
         if line.startswith(casefile.ALTERNATIVE_MARK) or not line.startswith("# "):
             break
         block.append(line[2:])
-    head, rest = lines[: lines.index("[profile]")], lines[lines.index("[profile]"):]
+    head, rest = lines[: lines.index("[profile]")], lines[lines.index("[profile]") :]
     tail = rest[next(i for i, line in enumerate(rest) if line == "") :]
     return "\n".join(head + block + tail) + "\n"
 
@@ -51,8 +52,12 @@ def test_paper_template_and_its_commented_alternatives(tmp_path, capsys, monkeyp
     text = capsys.readouterr().out
     paper = tomllib.loads(text)
     assert paper == casefile.paper_case()  # the alternatives are comments only
-    for unit in ("j_max = 0.5  # [m/s^3]", "t_trip = 40.0  # [s]", "deceleration = 5.0  # [m/s^2]",
-                 "delay = 0.3  # [s]"):
+    for unit in (
+        "j_max = 0.5  # [m/s^3]",
+        "t_trip = 40.0  # [s]",
+        "deceleration = 5.0  # [m/s^2]",
+        "delay = 0.3  # [s]",
+    ):
         assert f"# {unit}" in text, unit
     (tmp_path / "cases").mkdir()
     (tmp_path / "cases" / "trip.csv").write_text("t,l\n0,30\n1,30.5\n2,32\n3,34.5\n4,38\n")
@@ -124,11 +129,17 @@ CHECK_CASES = [  # id, case, words in the message
     ("direction", {"profile": {"kind": "s-curve", "direction": "up"}}, ["profile.direction = 'up'", "'hoist'"]),
     ("direction-type", {"profile": {"direction": 1}}, ["profile.direction = 1"]),
     ("base-type", {"profile": {"kind": "emergency-stop", "base": 3}}, ["profile.base must be a table"]),
-    ("nested-key", {"profile": {"kind": "emergency-stop", "base": {"kind": "constant", "v_max": 1.0}}},
-     ["profile.base.v_max"]),
+    (
+        "nested-key",
+        {"profile": {"kind": "emergency-stop", "base": {"kind": "constant", "v_max": 1.0}}},
+        ["profile.base.v_max"],
+    ),
     ("nested-kind", {"profile": {"kind": "emergency-stop", "base": {"kind": "bad"}}}, ["profile.base.kind"]),
-    ("too-deep", {"profile": json.loads('{"kind": "emergency-stop", "base": ' * 6 + "{}" + "}" * 6)},
-     ["deeper than 4"]),
+    (
+        "too-deep",
+        {"profile": json.loads('{"kind": "emergency-stop", "base": ' * 6 + "{}" + "}" * 6)},
+        ["deeper than 4"],
+    ),
     ("csv-type", {"profile": {"kind": "tabulated", "csv": 3}}, ["profile.csv = 3"]),
     ("t-type", {"profile": {"kind": "tabulated", "t": "0,1"}}, ["profile.t"]),
     ("t-nested", {"profile": {"kind": "tabulated", "t": [[0.0, 1.0]]}}, ["profile.t"]),
@@ -155,10 +166,16 @@ def test_check_names_the_key(case, words):
 
 BUILD_CASES = [  # id, profile table, words
     ("missing-base", {"kind": "emergency-stop", "t_trip": 1.0, "deceleration": 1.0}, ["profile", "'base'"]),
-    ("bad-base-value", {"kind": "emergency-stop", "t_trip": 1.0, "deceleration": 1.0,
-                        "base": {"kind": "constant", "length": -1.0}}, ["profile.base", "length"]),
-    ("trip-after-end", {"kind": "emergency-stop", "t_trip": 1e9, "deceleration": 1.0,
-                        "base": {"kind": "trapezoidal"}}, ["t_trip"]),
+    (
+        "bad-base-value",
+        {"kind": "emergency-stop", "t_trip": 1.0, "deceleration": 1.0, "base": {"kind": "constant", "length": -1.0}},
+        ["profile.base", "length"],
+    ),
+    (
+        "trip-after-end",
+        {"kind": "emergency-stop", "t_trip": 1e9, "deceleration": 1.0, "base": {"kind": "trapezoidal"}},
+        ["t_trip"],
+    ),
     ("csv-and-lists", {"kind": "tabulated", "csv": "x.csv", "t": [0.0]}, ["either csv or"]),
     ("l0-without-csv", {"kind": "tabulated", "t": [0.0, 1, 2, 3], "l": [1.0, 2, 3, 4], "l0": 2.0}, ["l0 applies"]),
     ("missing-csv", {"kind": "tabulated", "csv": "nothere.csv"}, ["nothere.csv", "does not exist"]),
@@ -184,25 +201,65 @@ def fake_simulate(params, profile, dev, cfg, progress=False):
     t = np.arange(n) * cfg.dt * cfg.record_every
     k = params.n_ropes
     z = np.zeros((n, k))
-    return Result(t=t, length=np.asarray(profile.kinematics(jnp.asarray(t))[0]), tension_bottom=z + 1.0,
-                  tension_top=z, torque_top=z, torque_bottom=z, conveyance_disp=np.zeros((n, 3)),
-                  conveyance_acc=np.zeros((n, 3)), slack=z > 0, mask=z + 1, deviation=z, constraint_residual=z[:, 0],
-                  valid=np.ones(n, bool))
+    return Result(
+        t=t,
+        length=np.asarray(profile.kinematics(jnp.asarray(t))[0]),
+        tension_bottom=z + 1.0,
+        tension_top=z,
+        torque_top=z,
+        torque_bottom=z,
+        conveyance_disp=np.zeros((n, 3)),
+        conveyance_acc=np.zeros((n, 3)),
+        slack=z > 0,
+        mask=z + 1,
+        deviation=z,
+        constraint_residual=z[:, 0],
+        valid=np.ones(n, bool),
+    )
 
 
 OPTION_CASES = [  # id, options, expected profile (to_dict)
     ("default", [], jh.TrapezoidalProfile().to_dict()),
-    ("hoist", ["--direction", "hoist", "--v-max", "12"],
-     jh.TrapezoidalProfile(v_max=12.0, direction="hoist").to_dict()),
+    (
+        "hoist",
+        ["--direction", "hoist", "--v-max", "12"],
+        jh.TrapezoidalProfile(v_max=12.0, direction="hoist").to_dict(),
+    ),
     ("s-curve", ["--j-max", "0.3", "--a-max", "0.7"], jh.SCurveProfile(a_max=0.7, j_max=0.3).to_dict()),
     ("csv", ["--profile-csv", "trip.csv"], PROFILES["tabulated"].to_dict()),
     ("csv-tv", ["--profile-csv", "tv.csv", "--l0", "30"], PROFILES["tabulated"].to_dict()),
-    ("stop", ["--trip-time", "20", "--brake-deceleration", "4", "--brake-delay", "0.25", "--l0", "40", "--l-max", "900",
-              "--v-max", "12", "--a-max", "0.8", "--direction", "hoist"], PROFILES["emergency-stop"].to_dict()),
-    ("stop-s-curve", ["--j-max", "0.5", "--trip-time", "30", "--brake-deceleration", "6"],
-     PROFILES["emergency-stop of an s-curve"].to_dict()),
-    ("config-stop-override", ["--config", "stop.toml", "--brake-delay", "0.25", "--v-max", "12"],
-     PROFILES["emergency-stop"].to_dict()),
+    (
+        "stop",
+        [
+            "--trip-time",
+            "20",
+            "--brake-deceleration",
+            "4",
+            "--brake-delay",
+            "0.25",
+            "--l0",
+            "40",
+            "--l-max",
+            "900",
+            "--v-max",
+            "12",
+            "--a-max",
+            "0.8",
+            "--direction",
+            "hoist",
+        ],
+        PROFILES["emergency-stop"].to_dict(),
+    ),
+    (
+        "stop-s-curve",
+        ["--j-max", "0.5", "--trip-time", "30", "--brake-deceleration", "6"],
+        PROFILES["emergency-stop of an s-curve"].to_dict(),
+    ),
+    (
+        "config-stop-override",
+        ["--config", "stop.toml", "--brake-delay", "0.25", "--v-max", "12"],
+        PROFILES["emergency-stop"].to_dict(),
+    ),
     ("config-constant", ["--config", "const.toml"], PROFILES["constant"].to_dict()),
 ]
 
@@ -216,8 +273,9 @@ def test_profile_options_meta_and_from(options, expected, tmp_path, monkeypatch,
     (tmp_path / "trip.csv").write_text("t,l\n" + "".join(f"{a!r},{b!r}\n" for a, b in zip(t.tolist(), l.tolist())))
     (tmp_path / "tv.csv").write_text("t,v\n" + "".join(f"{a!r},{0.8 * a!r}\n" for a in t.tolist()))  # l = 30 + 0.4 t^2
     stop = PROFILES["emergency-stop"].to_dict()
-    (tmp_path / "stop.toml").write_text(casefile.to_toml({"profile": {**stop, "delay": 0.0,
-                                                                      "base": {**stop["base"], "v_max": 16.0}}}))
+    (tmp_path / "stop.toml").write_text(
+        casefile.to_toml({"profile": {**stop, "delay": 0.0, "base": {**stop["base"], "v_max": 16.0}}})
+    )
     (tmp_path / "const.toml").write_text(casefile.to_toml({"profile": PROFILES["constant"].to_dict()}))
     assert main(["simulate", *options, "--t-end", "2", "--out", "a.npz", "--quiet"]) == 0, capsys.readouterr().err
     got = io.load_npz_meta(tmp_path / "a.npz")["case"]["profile"]
@@ -232,8 +290,22 @@ def test_profile_options_meta_and_from(options, expected, tmp_path, monkeypatch,
 
 def test_frequencies_along_any_profile(tmp_path, capsys):
     out = tmp_path / "f.npz"
-    argv = ["frequencies", "--along", "--points", "5", "--count", "4", "--n-elements", "2", "--trip-time", "10",
-            "--brake-deceleration", "2", "--out", str(out)]
+    argv = [
+        "frequencies",
+        "--along",
+        "--points",
+        "5",
+        "--count",
+        "4",
+        "--n-elements",
+        "2",
+        "--trip-time",
+        "10",
+        "--brake-deceleration",
+        "2",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0, capsys.readouterr().err
     d = np.load(out)
     stop = jh.EmergencyStop(jh.TrapezoidalProfile(), t_trip=10.0, deceleration=2.0)

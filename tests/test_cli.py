@@ -1,4 +1,5 @@
 """The jaxhoist command line: documented files, one-line errors with exit code 2."""
+
 import json
 import subprocess
 import sys
@@ -37,17 +38,20 @@ def test_frequencies_file(tmp_path):
     assert d["freq_hz"].shape == (2, 4) and np.all(np.diff(d["freq_hz"], axis=1) >= 0)
 
 
-@pytest.mark.parametrize("argv,word", [
-    (["simulate", "--xi", "abc", "--out", "x.npz"], "--xi"),
-    (["simulate", "--n-elements", "0", "--out", "x.npz"], "n_elements"),
-    (["simulate", "--dt", "-1", "--out", "x.npz"], "dt"),
-    (["simulate", "--v-max", "0", "--out", "x.npz"], "v_max"),
-    (["simulate", "--record-dt", "0.0015", "--out", "x.npz"], "record-dt"),
-    (["simulate", "--slack", "maybe", "--out", "x.npz"], "--slack"),
-    (["simulate"], "--out"),
-    (["frequencies", "--lengths", "30,-5", "--out", "f.npz"], "lengths"),
-    (["bogus"], "bogus"),
-])
+@pytest.mark.parametrize(
+    "argv,word",
+    [
+        (["simulate", "--xi", "abc", "--out", "x.npz"], "--xi"),
+        (["simulate", "--n-elements", "0", "--out", "x.npz"], "n_elements"),
+        (["simulate", "--dt", "-1", "--out", "x.npz"], "dt"),
+        (["simulate", "--v-max", "0", "--out", "x.npz"], "v_max"),
+        (["simulate", "--record-dt", "0.0015", "--out", "x.npz"], "record-dt"),
+        (["simulate", "--slack", "maybe", "--out", "x.npz"], "--slack"),
+        (["simulate"], "--out"),
+        (["frequencies", "--lengths", "30,-5", "--out", "f.npz"], "lengths"),
+        (["bogus"], "bogus"),
+    ],
+)
 def test_bad_arguments_exit_2_with_one_line(argv, word, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     proc = subprocess.run([sys.executable, "-m", "jaxhoist.cli", *argv], capture_output=True, text=True)
@@ -57,10 +61,10 @@ def test_bad_arguments_exit_2_with_one_line(argv, word, tmp_path, monkeypatch):
     assert not (tmp_path / "x.npz").exists()
 
 
-
 @pytest.mark.slow
 def test_simulate_timing_and_integrator_options(tmp_path, capsys, monkeypatch):
     import jaxhoist.timing as timing
+
     seen = []
 
     def spy(*args, **kwargs):
@@ -70,8 +74,24 @@ def test_simulate_timing_and_integrator_options(tmp_path, capsys, monkeypatch):
     original = timing.time_step_and_run
     monkeypatch.setattr(timing, "time_step_and_run", spy)
     out = tmp_path / "p.npz"
-    argv = ["simulate", "--t-end", "0.2", "--n-elements", "2", "--integrator", "generalized_alpha",
-            "--rho-inf", "0.7", "--record", "mean", "--record-dt", "0.02", "--timing", "--out", str(out)]
+    argv = [
+        "simulate",
+        "--t-end",
+        "0.2",
+        "--n-elements",
+        "2",
+        "--integrator",
+        "generalized_alpha",
+        "--rho-inf",
+        "0.7",
+        "--record",
+        "mean",
+        "--record-dt",
+        "0.02",
+        "--timing",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     for word in ("assembly.assemble", "kkt.solve_kkt", "stepping.step", "stepping.sample", "steps/s", "compile"):
@@ -124,10 +144,21 @@ def fake_batch(params, profile, devs, cfg, chunk_size=32, progress=False, **kwar
     z = np.zeros((B, n, k))
     valid = np.ones((B, n), bool)
     valid[-1, -1] = False
-    return Result(t=jnp.asarray(t), length=jnp.asarray(profile.kinematics(jnp.asarray(t))[0]),
-                  tension_bottom=jnp.asarray(z + 1e5), tension_top=z, torque_top=z, torque_bottom=z,
-                  conveyance_disp=np.zeros((B, n, 3)), conveyance_acc=np.zeros((B, n, 3)), slack=z > 0, mask=z + 1,
-                  deviation=z, constraint_residual=z[..., 0], valid=jnp.asarray(valid))
+    return Result(
+        t=jnp.asarray(t),
+        length=jnp.asarray(profile.kinematics(jnp.asarray(t))[0]),
+        tension_bottom=jnp.asarray(z + 1e5),
+        tension_top=z,
+        torque_top=z,
+        torque_bottom=z,
+        conveyance_disp=np.zeros((B, n, 3)),
+        conveyance_acc=np.zeros((B, n, 3)),
+        slack=z > 0,
+        mask=z + 1,
+        deviation=z,
+        constraint_residual=z[..., 0],
+        valid=jnp.asarray(valid),
+    )
 
 
 def test_sweep_takes_the_case_file_and_profile_options(tmp_path, capsys, monkeypatch):
@@ -137,16 +168,39 @@ def test_sweep_takes_the_case_file_and_profile_options(tmp_path, capsys, monkeyp
     monkeypatch.setattr(jh, "sweep", fake_batch)
     (tmp_path / "case.toml").write_text(CASE_TOML)
     out, plot = tmp_path / "s.npz", tmp_path / "s.png"
-    argv = ["sweep", "--config", str(tmp_path / "case.toml"), "--xi", "0:2e-3:3", "--kappa-s", "0:1e-3:2",
-            "--j-max", "0.4", "--brake-delay", "0.5", "--t-end", "6", "--out", str(out), "--plot", str(plot)]
+    argv = [
+        "sweep",
+        "--config",
+        str(tmp_path / "case.toml"),
+        "--xi",
+        "0:2e-3:3",
+        "--kappa-s",
+        "0:1e-3:2",
+        "--j-max",
+        "0.4",
+        "--brake-delay",
+        "0.5",
+        "--t-end",
+        "6",
+        "--out",
+        str(out),
+        "--plot",
+        str(plot),
+    ]
     assert main(argv) == 3  # the fake's last design diverged: written, reported, exit 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "1 of 6 designs diverged" in err[0] and "nothing written" not in err[0], err
     params, profile, devs, cfg = fake_batch.calls[0]
     assert float(params.m_c) == 18000.0 and cfg.n_elements == 3 and cfg.t_end == 6.0 and cfg.record_every == 10
-    assert profile.to_dict() == jh.EmergencyStop(jh.SCurveProfile(l0=50.0, l_max=800.0, v_max=10.0, a_max=0.5,
-                                                                  j_max=0.4), t_trip=8.0, deceleration=3.0,
-                                                 delay=0.5).to_dict()
+    assert (
+        profile.to_dict()
+        == jh.EmergencyStop(
+            jh.SCurveProfile(l0=50.0, l_max=800.0, v_max=10.0, a_max=0.5, j_max=0.4),
+            t_trip=8.0,
+            deceleration=3.0,
+            delay=0.5,
+        ).to_dict()
+    )
     np.testing.assert_allclose(np.asarray(devs.xi)[:, 1], np.repeat([0.0, 1e-3, 2e-3], 2))
     np.testing.assert_allclose(np.asarray(devs.kappa_s), np.tile([[0.0, 0.0], [1e-3, 1e-3]], (3, 1)))
     d = np.load(out)
@@ -173,8 +227,7 @@ def test_tolerance_takes_the_case_file(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(design, "allocate_tolerances", fake_alloc)
     (tmp_path / "case.toml").write_text(CASE_TOML)
     out = tmp_path / "t.json"
-    argv = ["tolerance", "--config", str(tmp_path / "case.toml"), "--samples", "20", "--verify", "2",
-            "--out", str(out)]
+    argv = ["tolerance", "--config", str(tmp_path / "case.toml"), "--samples", "20", "--verify", "2", "--out", str(out)]
     assert main(argv) == 0, capsys.readouterr().err
     params, profile, cfg = seen["xi"]
     assert float(params.m_c) == 18000.0 and profile.to_dict()["kind"] == "emergency-stop"
@@ -190,8 +243,15 @@ def test_help_documents_the_exit_codes_and_the_status(capsys):
             main([command, "--help"])
         text = " ".join(capsys.readouterr().out.split())
         assert "exit codes: 0 success; 2 a usage, input or file error" in text and "3 a diverged" in text
-        for option in ("--direction", "--j-max", "--profile-csv", "--trip-time", "--brake-deceleration",
-                       "--brake-delay", "--config"):
+        for option in (
+            "--direction",
+            "--j-max",
+            "--profile-csv",
+            "--trip-time",
+            "--brake-deceleration",
+            "--brake-delay",
+            "--config",
+        ):
             assert option in text, (command, option)
     with pytest.raises(SystemExit):
         main(["sweep", "--help"])

@@ -1,13 +1,13 @@
 """Constraint matrix and blended rows."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 import jaxhoist as jh
 from jaxhoist import constraints as cons
 from jaxhoist import kkt
-from jaxhoist.assembly import Layout, assemble, combine
+from jaxhoist.assembly import Layout, assemble
 
 # Jitted: eager dispatch of the many small ops of the structured solve is slow.
 SOLVE = jax.jit(lambda A, rhs, G, w, comp, b: kkt.solve_kkt(A, rhs, cons.ConstraintRows(G, b, w, comp)))

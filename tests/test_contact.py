@@ -1,9 +1,9 @@
 """Slack ropes over the full 112 s descent (hard switching with the plastic impact law)."""
+
 import numpy as np
 import pytest
 
 import jaxhoist as jh
-
 
 
 def _episodes(flags):

@@ -1,4 +1,5 @@
 """Tolerance design: Newton on the smooth metric vs a dense sweep + bisection on the hard one."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -56,7 +57,7 @@ def test_superposition_is_exact_and_allocation_feasible():
     # reverse) can only cost more.
     basis = design.basis_responses(P, PROFILE, cfg)
     draws = design.uniform_draws(jax.random.PRNGKey(0), 32, 2)
-    cost = lambda a, b: 1.0 / a + 1.0 / b  # noqa: E731
+    cost = lambda a, b: 1.0 / a + 1.0 / b
     for f in (0.8, 1.25):
         a = alloc.t_xi * f
         lo, hi = 1e-8, 1e-2  # the largest t_kappa that stays feasible with t_xi = a

@@ -1,4 +1,5 @@
 """End-to-end behaviour of the constrained Newmark simulation (short horizons)."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,11 +8,14 @@ import pytest
 import jaxhoist as jh
 
 
-
 def test_static_equilibrium_stays_at_rest(paper_params):
     # Frozen length, no deviation, static start: nothing may move (A = 0 to round-off).
-    res = jh.simulate(paper_params, jh.ConstantLength(500.0, duration=2.0), jh.DriveDeviation(),
-                      jh.SolverConfig(dt=1e-3, record_every=10))
+    res = jh.simulate(
+        paper_params,
+        jh.ConstantLength(500.0, duration=2.0),
+        jh.DriveDeviation(),
+        jh.SolverConfig(dt=1e-3, record_every=10),
+    )
     # Round-off of the 55x55 LU (condition ~1e7) accumulates over 2000 steps: allow 1e-8.
     for name in ("tension_bottom", "tension_top", "conveyance_disp"):
         x = np.asarray(getattr(res, name))
@@ -36,7 +40,9 @@ def test_symmetric_ropes_respond_identically(paper_params, paper_profile):
 
 
 def test_constraints_hold_at_every_step_on_tight_ropes(paper_params, paper_profile):
-    res = jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=5e-4), jh.SolverConfig(t_end=20.0, record_every=1))
+    res = jh.simulate(
+        paper_params, paper_profile, jh.DriveDeviation.paper(xi=5e-4), jh.SolverConfig(t_end=20.0, record_every=1)
+    )
     assert not np.asarray(res.slack).any()
     assert np.asarray(res.constraint_residual).max() < 1e-12  # metres / radians
 
@@ -51,8 +57,12 @@ def test_time_step_convergence_paper_case(paper_params, paper_profile):
     """
     out = {}
     for dt in (2e-3, 1e-3, 5e-4):
-        out[dt] = jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=1e-3),
-                              jh.SolverConfig(dt=dt, t_end=20.0, record_every=int(round(0.01 / dt))))
+        out[dt] = jh.simulate(
+            paper_params,
+            paper_profile,
+            jh.DriveDeviation.paper(xi=1e-3),
+            jh.SolverConfig(dt=dt, t_end=20.0, record_every=int(round(0.01 / dt))),
+        )
     a, b, c = (out[k] for k in (2e-3, 1e-3, 5e-4))
     phi = lambda r: np.asarray(r.conveyance_disp)[:, 2]
     d1, d2 = np.abs(phi(a) - phi(b)).max(), np.abs(phi(b) - phi(c)).max()
@@ -68,8 +78,9 @@ def test_gradient_wrt_xi_matches_finite_differences(paper_params, paper_profile)
     cfg = jh.SolverConfig(t_end=2.0, record_every=10)
 
     def metric(xi):
-        dev = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0,
-                                xi=jnp.stack([jnp.zeros_like(xi), xi]))
+        dev = jh.DriveDeviation(
+            kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=jnp.stack([jnp.zeros_like(xi), xi])
+        )
         res = jh.simulate(paper_params, paper_profile, dev, cfg)
         return jnp.mean(res.tension_bottom[:, 1] - res.tension_bottom[:, 0])
 
@@ -83,7 +94,9 @@ def test_gradient_wrt_xi_matches_finite_differences(paper_params, paper_profile)
 def test_jit_and_vmap_over_deviation(paper_params, paper_profile):
     cfg = jh.SolverConfig(t_end=1.0, record_every=50)
     xs = jnp.array([0.0, 1e-3])
-    run = jax.jit(jax.vmap(lambda x: jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=x), cfg).tension_bottom))
+    run = jax.jit(
+        jax.vmap(lambda x: jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=x), cfg).tension_bottom)
+    )
     batched = np.asarray(run(xs))
     single = np.asarray(jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=1e-3), cfg).tension_bottom)
     np.testing.assert_allclose(batched[1], single, rtol=1e-12)
@@ -111,6 +124,7 @@ def test_non_finite_run_raises_with_time(paper_params):
     assert int(res.status) == 1 and float(res.first_bad_time) == 0.0
     # A finite run with one NaN sample: raise_if_diverged names that sample's time.
     from jaxhoist.result import raise_if_diverged
+
     good = jh.simulate(paper_params, jh.ConstantLength(100.0, 0.1), jh.DriveDeviation(), cfg)
     broken = good._replace(tension_bottom=good.tension_bottom.at[5, 0].set(jnp.nan))
     with pytest.raises(FloatingPointError, match="t = 0.005"):
@@ -149,8 +163,24 @@ def test_public_functions_have_docstrings():
     import jaxhoist
 
     missing = []
-    for modname in ("driver", "stepping", "contact", "recording", "result", "solver", "batch", "kkt", "modal",
-                    "constraints", "newmark", "assembly", "elements", "params", "deviation", "motion"):
+    for modname in (
+        "driver",
+        "stepping",
+        "contact",
+        "recording",
+        "result",
+        "solver",
+        "batch",
+        "kkt",
+        "modal",
+        "constraints",
+        "newmark",
+        "assembly",
+        "elements",
+        "params",
+        "deviation",
+        "motion",
+    ):
         mod = __import__(f"jaxhoist.{modname}", fromlist=["x"])
         for name, obj in vars(mod).items():
             if name.startswith("_") or getattr(obj, "__module__", None) != mod.__name__:
@@ -198,8 +228,17 @@ def test_interval_mean_recording(paper_params, paper_profile):
     mean = jh.simulate(paper_params, paper_profile, dev, cfg.replace(record="mean", record_every=10))
     assert np.asarray(mean.t).shape == (21,)
     np.testing.assert_allclose(np.asarray(mean.t), np.asarray(point.t)[::10], rtol=1e-15)
-    for name in ("length", "tension_bottom", "tension_top", "torque_top", "torque_bottom", "conveyance_disp",
-                 "conveyance_acc", "mask", "deviation"):
+    for name in (
+        "length",
+        "tension_bottom",
+        "tension_top",
+        "torque_top",
+        "torque_bottom",
+        "conveyance_disp",
+        "conveyance_acc",
+        "mask",
+        "deviation",
+    ):
         x = np.asarray(getattr(point, name))
         m = np.asarray(getattr(mean, name))
         np.testing.assert_allclose(m[0], x[0], rtol=1e-15, err_msg=name)  # t = 0: the initial state
@@ -209,9 +248,12 @@ def test_interval_mean_recording(paper_params, paper_profile):
     np.testing.assert_allclose(np.asarray(mean.constraint_residual)[1:], res, rtol=1e-9, atol=1e-18)
     # Booleans: slack if any step of the interval was slack, valid only if all steps were.
     from jaxhoist.recording import accumulate, interval_start, reduce_interval
+
     first = jax.tree_util.tree_map(lambda x: x[:1], point)
-    recs = [first._replace(slack=jnp.asarray(s), valid=jnp.asarray(v))
-            for s, v in (([[False, True]], [True]), ([[False, False]], [False]))]
+    recs = [
+        first._replace(slack=jnp.asarray(s), valid=jnp.asarray(v))
+        for s, v in (([[False, True]], [True]), ([[False, False]], [False]))
+    ]
     acc = interval_start(jax.eval_shape(lambda: recs[0]))
     for r in recs:
         acc = accumulate(acc, r)

@@ -1,10 +1,11 @@
 """Element integrals A1-A17: closed forms and an independent high-order quadrature."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import jaxhoist  # noqa: F401
+import jaxhoist
 from jaxhoist.elements import all_integrals, rope_element_matrices, shape
 
 N_EL = 4
@@ -35,6 +36,7 @@ def _independent(l, v, a, n, j, order=20):
     The length is l(tau) = l + v tau + a tau^2 / 2 around tau = 0; nothing here uses the
     analytic N_t, N_tx, N_tt of the package.
     """
+
     def N(x, tau):
         lt = l + v * tau + 0.5 * a * tau**2
         return shape(n * x / lt - j)[0]
@@ -48,14 +50,25 @@ def _independent(l, v, a, n, j, order=20):
     xa, xb = j * l / n, (j + 1) * l / n
     xs = 0.5 * (xb - xa) * (xg + 1) + xa
     ws = 0.5 * (xb - xa) * wg
-    out = {k: 0.0 for k in ("A1", "A2", "A3", "A4", "A5", "A6", "A7", "A8", "A9", "A14", "A15", "A16", "A17")}
+    out = dict.fromkeys(("A1", "A2", "A3", "A4", "A5", "A6", "A7", "A8", "A9", "A14", "A15", "A16", "A17"), 0.0)
     for x, w in zip(xs, ws):
         n0, nx, nt, nxx, ntx, ntt = (np.asarray(f(x, 0.0)) for f in (N, Nx, Nt, Nxx, Ntx, Ntt))
         o = np.outer
-        for k, val in (("A1", o(n0, n0)), ("A2", o(nx, n0)), ("A3", o(n0, nt)), ("A4", o(nx, nx)),
-                       ("A5", o(nx, nt)), ("A6", o(n0, ntt)), ("A7", o(n0, ntx)), ("A8", n0),
-                       ("A9", nx), ("A14", o(n0, nxx)), ("A15", x * nx), ("A16", o(nx, ntx)),
-                       ("A17", o(nx, nxx))):
+        for k, val in (
+            ("A1", o(n0, n0)),
+            ("A2", o(nx, n0)),
+            ("A3", o(n0, nt)),
+            ("A4", o(nx, nx)),
+            ("A5", o(nx, nt)),
+            ("A6", o(n0, ntt)),
+            ("A7", o(n0, ntx)),
+            ("A8", n0),
+            ("A9", nx),
+            ("A14", o(n0, nxx)),
+            ("A15", x * nx),
+            ("A16", o(nx, ntx)),
+            ("A17", o(nx, nxx)),
+        ):
             out[k] = out[k] + w * val
     n1, nx1, nt1 = (np.asarray(f(xb, 0.0)) for f in (N, Nx, Nt))
     out.update(A10=n1, A11=np.outer(n1, n1), A12=np.outer(n1, nt1), A13=np.outer(n1, nx1))

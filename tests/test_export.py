@@ -1,4 +1,5 @@
 """CSV and xarray / netCDF export: exact round trips, units in the header and in the attributes."""
+
 import collections
 import importlib.util
 import io
@@ -18,19 +19,31 @@ STEPS, K = 7, 2
 
 def _result(cls=jh.Result, **extra):
     rng = np.random.default_rng(3)
-    f = dict(t=np.arange(STEPS) * 0.01, length=30.0 + rng.random(STEPS) / 3,
-             tension_bottom=1e5 * rng.standard_normal((STEPS, K)), tension_top=np.full((STEPS, K), 1.0 / 3.0),
-             torque_top=rng.standard_normal((STEPS, K)) * 1e-300, torque_bottom=-rng.random((STEPS, K)) * 1e17,
-             conveyance_disp=rng.standard_normal((STEPS, 3)) * 1e-7, conveyance_acc=rng.standard_normal((STEPS, 3)),
-             slack=rng.random((STEPS, K)) > 0.5, mask=rng.random((STEPS, K)), deviation=rng.random((STEPS, K)) * 1e-3,
-             constraint_residual=rng.random(STEPS) * 1e-16, valid=np.arange(STEPS) != 4, **extra)
+    f = dict(
+        t=np.arange(STEPS) * 0.01,
+        length=30.0 + rng.random(STEPS) / 3,
+        tension_bottom=1e5 * rng.standard_normal((STEPS, K)),
+        tension_top=np.full((STEPS, K), 1.0 / 3.0),
+        torque_top=rng.standard_normal((STEPS, K)) * 1e-300,
+        torque_bottom=-rng.random((STEPS, K)) * 1e17,
+        conveyance_disp=rng.standard_normal((STEPS, 3)) * 1e-7,
+        conveyance_acc=rng.standard_normal((STEPS, 3)),
+        slack=rng.random((STEPS, K)) > 0.5,
+        mask=rng.random((STEPS, K)),
+        deviation=rng.random((STEPS, K)) * 1e-3,
+        constraint_residual=rng.random(STEPS) * 1e-16,
+        valid=np.arange(STEPS) != 4,
+        **extra,
+    )
     return cls(**{name: (jnp.asarray(f[name]) if name in f else None) for name in cls._fields})
 
 
-HEADER = ("t_s,length_m,tension_bottom_1_N,tension_bottom_2_N,tension_top_1_N,tension_top_2_N,torque_top_1_Nm,"
-          "torque_top_2_Nm,torque_bottom_1_Nm,torque_bottom_2_Nm,u_c_m,theta_c_rad,phi_c_rad,u_c_acc_m_s2,"
-          "theta_c_acc_rad_s2,phi_c_acc_rad_s2,slack_1,slack_2,mask_1,mask_2,deviation_1_m,deviation_2_m,"
-          "constraint_residual,valid")
+HEADER = (
+    "t_s,length_m,tension_bottom_1_N,tension_bottom_2_N,tension_top_1_N,tension_top_2_N,torque_top_1_Nm,"
+    "torque_top_2_Nm,torque_bottom_1_Nm,torque_bottom_2_Nm,u_c_m,theta_c_rad,phi_c_rad,u_c_acc_m_s2,"
+    "theta_c_acc_rad_s2,phi_c_acc_rad_s2,slack_1,slack_2,mask_1,mask_2,deviation_1_m,deviation_2_m,"
+    "constraint_residual,valid"
+)
 
 
 def _same(res, back):
@@ -115,8 +128,9 @@ def test_xarray_netcdf_round_trip(tmp_path):
 def test_netcdf_writer_and_missing_xarray(tmp_path, monkeypatch):
     pytest.importorskip("xarray")
     got = {}
-    export.to_netcdf(_result(), tmp_path / "w.nc", writer=lambda p, data: got.update(path=p, data=data),
-                     engine=_engine())
+    export.to_netcdf(
+        _result(), tmp_path / "w.nc", writer=lambda p, data: got.update(path=p, data=data), engine=_engine()
+    )
     assert got["path"] == tmp_path / "w.nc" and isinstance(got["data"], bytes) and len(got["data"]) > 100
     monkeypatch.setitem(sys.modules, "xarray", None)  # import xarray now raises ImportError
     with pytest.raises(ImportError, match=r"jaxhoist\[xarray\]"):

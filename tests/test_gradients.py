@@ -1,4 +1,5 @@
 """Reverse-mode gradients through the checkpointed scan against central finite differences."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -36,7 +37,7 @@ def test_grad_matches_central_differences_tight():
 def test_grad_with_smooth_slack_through_slack_episode():
     # xi = 0.0015 slackens rope 2 from ~12 s: a 15 s run crosses the slack onset.
     cfg = jh.SolverConfig(t_end=15.0, record_every=10, slack="smooth", temperature=0.01)
-    f = lambda x: _metric(cfg, xi=x)  # noqa: E731
+    f = lambda x: _metric(cfg, xi=x)
     x0 = 1.5e-3
     r = jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=x0), cfg)
     assert np.asarray(r.slack).any()
@@ -51,7 +52,7 @@ def test_grad_with_smooth_slack_through_slack_episode():
 @pytest.mark.slow
 def test_grad_full_descent():
     cfg = jh.SolverConfig(record_every=10, slack="off")
-    f = lambda x: _metric(cfg, xi=x)  # noqa: E731
+    f = lambda x: _metric(cfg, xi=x)
     x0, h = 1e-4, 1e-7
     g = float(jax.grad(f)(x0))
     fd = (float(f(x0 + h)) - float(f(x0 - h))) / (2 * h)

@@ -5,6 +5,7 @@ FIFO and broken input files; it must exit 2 with one line on stderr naming the o
 the folder exactly as it was. Huge values must be answered in well under a second (input-validation latency).
 Almost every case fails before any simulation; the few that simulate use 0.2 s runs of 2-element ropes.
 """
+
 import errno
 import json
 import os
@@ -53,8 +54,9 @@ def make_folder(d: Path) -> None:
         "kind.toml": b'[profile]\nkind = "warp"\n',
         "key.toml": b'[profile]\nkind = "trapezoidal"\nj_max = 1.0\n',
         "nobase.toml": b'[profile]\nkind = "emergency-stop"\nt_trip = 1.0\ndeceleration = 2.0\n',
-        "deep.toml": "".join(f'[profile{".base" * i}]\nkind = "emergency-stop"\nt_trip = 1.0\ndeceleration = 2.0\n'
-                             for i in range(7)).encode(),
+        "deep.toml": "".join(
+            f'[profile{".base" * i}]\nkind = "emergency-stop"\nt_trip = 1.0\ndeceleration = 2.0\n' for i in range(7)
+        ).encode(),
         "deep_array.toml": b"x = " + b"[" * 50000 + b"]" * 50000 + b"\n",
         "csv_missing.toml": b'[profile]\nkind = "tabulated"\ncsv = "nothere.csv"\n',
         "csv_and_t.toml": b'[profile]\nkind = "tabulated"\ncsv = "good.csv"\nt = [0.0, 1.0]\n',
@@ -156,10 +158,18 @@ CLI_CASES = [
     ("config-ropes", [*S, "--config", "ropes.toml", "--out", "x.npz"], ["n_ropes", "limit"], True),
     ("config-length", [*S, "--config", "length.toml", "--out", "x.npz"], ["l_max", "longest rope"], True),
     ("config-string-number", [*S, "--config", "complex_like.toml", "--out", "x.npz"], ["params.Qa"], False),
-    ("config-v-max-on-constant", [*S, "--config", "constant.toml", "--v-max", "3", "--out", "x.npz"],
-     ["--v-max", "'constant'"], False),
-    ("config-j-max-on-tabulated", [*S, "--config", "tabulated.toml", "--j-max", "1", "--out", "x.npz"],
-     ["--j-max", "'tabulated'"], False),
+    (
+        "config-v-max-on-constant",
+        [*S, "--config", "constant.toml", "--v-max", "3", "--out", "x.npz"],
+        ["--v-max", "'constant'"],
+        False,
+    ),
+    (
+        "config-j-max-on-tabulated",
+        [*S, "--config", "tabulated.toml", "--j-max", "1", "--out", "x.npz"],
+        ["--j-max", "'tabulated'"],
+        False,
+    ),
     # --from: broken outputs, one line naming the path
     ("from-truncated", [*S, "--from", "truncated.npz", "--out", "x.npz"], ["'truncated.npz'", "not a readable"], False),
     ("from-text", [*S, "--from", "text.npz", "--out", "x.npz"], ["'text.npz'"], False),
@@ -192,8 +202,12 @@ CLI_CASES = [
     ("trip-without-brake", [*S, "--trip-time", "3", "--out", "x.npz"], ["--brake-deceleration"], False),
     ("trip-after-end", [*S, "--trip-time", "1e9", "--brake-deceleration", "3", "--out", "x.npz"], ["t_trip"], True),
     ("brake-zero", [*S, "--trip-time", "3", "--brake-deceleration", "0", "--out", "x.npz"], ["deceleration"], False),
-    ("brake-delay-negative", [*S, "--trip-time", "3", "--brake-deceleration", "2", "--brake-delay=-1", "--out",
-                              "x.npz"], ["delay"], False),
+    (
+        "brake-delay-negative",
+        [*S, "--trip-time", "3", "--brake-deceleration", "2", "--brake-delay=-1", "--out", "x.npz"],
+        ["delay"],
+        False,
+    ),
     ("brake-1e12", [*S, "--trip-time", "3", "--brake-deceleration", "1e12", "--out", "x.npz"], ["phase"], True),
     ("rho-inf-newmark", [*S, "--rho-inf", "0.5", "--out", "x.npz"], ["--rho-inf"], False),
     # 5. sweeps: validated before simulating (grids, designs, outputs, the settling time)
@@ -202,32 +216,55 @@ CLI_CASES = [
     ("sweep-xi-inf", ["sweep", "--xi", "0:inf:3", "--out", "x.npz"], ["--xi", "finite"], True),
     ("sweep-kappa-negative", ["sweep", "--kappa-s=-0.1:0:3", "--out", "x.npz"], ["--kappa-s", "kappa_s"], False),
     ("sweep-xi-below-1", ["sweep", "--xi=-2:0:3", "--out", "x.npz"], ["--xi", "> -1"], False),
-    ("sweep-product", ["sweep", "--xi", "0:1e-3:1000", "--kappa-s", "0:1e-3:1000", "--out", "x.npz"],
-     ["designs", "100,000"], True),
+    (
+        "sweep-product",
+        ["sweep", "--xi", "0:1e-3:1000", "--kappa-s", "0:1e-3:1000", "--out", "x.npz"],
+        ["designs", "100,000"],
+        True,
+    ),
     ("sweep-memory", ["sweep", "--xi", "0:1e-3:90000", "--out", "x.npz"], ["memory", "designs"], True),
     ("sweep-same-path", ["sweep", "--xi", "0:1e-3:3", "--out", "x", "--plot", "x"], ["--out and --plot"], False),
-    ("sweep-same-file-link", ["sweep", "--xi", "0:1e-3:3", "--out", "victim.txt", "--plot", "link.npz",
-                              "--overwrite"], ["--out and --plot", "same file"], False),
-    ("sweep-plot-format", ["sweep", "--xi", "0:1e-3:3", "--out", "x.npz", "--plot", "x.xyz"], ["--plot", "'xyz'"],
-     False),
+    (
+        "sweep-same-file-link",
+        ["sweep", "--xi", "0:1e-3:3", "--out", "victim.txt", "--plot", "link.npz", "--overwrite"],
+        ["--out and --plot", "same file"],
+        False,
+    ),
+    (
+        "sweep-plot-format",
+        ["sweep", "--xi", "0:1e-3:3", "--out", "x.npz", "--plot", "x.xyz"],
+        ["--plot", "'xyz'"],
+        False,
+    ),
     ("sweep-t-end-settle", ["sweep", "--xi", "0:1e-3:3", "--t-end", "2", "--out", "x.npz"], ["--t-end", "5 s"], False),
-    ("sweep-constant-settle", ["sweep", "--xi", "0:1e-3:3", "--config", "tabulated.toml", "--out", "x.npz"],
-     ["duration", "5 s"], False),
-    ("sweep-n-elements", ["sweep", "--xi", "0:1e-3:3", "--n-elements", "100000", "--out", "x.npz"],
-     ["--n-elements"], True),
+    (
+        "sweep-constant-settle",
+        ["sweep", "--xi", "0:1e-3:3", "--config", "tabulated.toml", "--out", "x.npz"],
+        ["duration", "5 s"],
+        False,
+    ),
+    (
+        "sweep-n-elements",
+        ["sweep", "--xi", "0:1e-3:3", "--n-elements", "100000", "--out", "x.npz"],
+        ["--n-elements"],
+        True,
+    ),
     ("sweep-chunk-size", ["sweep", "--xi", "0:1e-3:3", "--chunk-size", "0", "--out", "x.npz"], ["--chunk-size"], False),
     ("sweep-no-grid", ["sweep", "--out", "x.npz"], ["grid"], False),
     ("sweep-out-exists", ["sweep", "--xi", "0:1e-3:3", "--out", "existing.npz"], ["'existing.npz'"], False),
-    ("sweep-config-binary", ["sweep", "--xi", "0:1e-3:3", "--config", "binary.toml", "--out", "x.npz"],
-     ["binary.toml"], False),
+    (
+        "sweep-config-binary",
+        ["sweep", "--xi", "0:1e-3:3", "--config", "binary.toml", "--out", "x.npz"],
+        ["binary.toml"],
+        False,
+    ),
     # 9. tolerance: every option checked before the design
     ("tolerance-verify-negative", ["tolerance", "--verify=-1", "--out", "x.json"], ["--verify"], False),
     ("tolerance-same-path", ["tolerance", "--out", "x.json", "--plot", "./x.json"], ["--out and --plot"], False),
     ("tolerance-plot-format", ["tolerance", "--out", "x.json", "--plot", "p.nope"], ["--plot", "'nope'"], False),
     ("tolerance-samples-few", ["tolerance", "--samples", "5", "--out", "x.json"], ["--samples", ">= 20"], False),
     ("tolerance-samples-huge", ["tolerance", "--samples", "1000000000", "--out", "x.json"], ["--samples"], True),
-    ("tolerance-samples-memory", ["tolerance", "--samples", "90000", "--out", "x.json"], ["--samples", "memory"],
-     True),
+    ("tolerance-samples-memory", ["tolerance", "--samples", "90000", "--out", "x.json"], ["--samples", "memory"], True),
     ("tolerance-verify-huge", ["tolerance", "--verify", "1000000000", "--out", "x.json"], ["--verify"], True),
     ("tolerance-t-end-settle", ["tolerance", "--t-end", "3", "--out", "x.json"], ["--t-end", "5 s"], False),
     ("tolerance-limit-nan", ["tolerance", "--limit", "nan", "--out", "x.json"], ["--limit"], False),
@@ -236,13 +273,21 @@ CLI_CASES = [
     ("tolerance-dt", ["tolerance", "--dt", "0", "--out", "x.json"], ["--dt"], False),
     # frequencies
     ("freq-n-elements", ["frequencies", "--n-elements", "100000", "--out", "x.npz"], ["--n-elements"], True),
-    ("freq-along-and-lengths", ["frequencies", "--along", "--lengths", "30", "--out", "x.npz"],
-     ["--lengths", "--along"], False),
+    (
+        "freq-along-and-lengths",
+        ["frequencies", "--along", "--lengths", "30", "--out", "x.npz"],
+        ["--lengths", "--along"],
+        False,
+    ),
     ("freq-count", ["frequencies", "--count", "100000", "--out", "x.npz"], ["--count"], False),
     ("freq-points-0", ["frequencies", "--along", "--points", "0", "--out", "x.npz"], ["--points"], False),
     ("freq-points-huge", ["frequencies", "--along", "--points", "1000000000", "--out", "x.npz"], ["--points"], True),
-    ("freq-along-memory", ["frequencies", "--along", "--points", "90000", "--n-elements", "300", "--out", "x.npz"],
-     ["--along", "memory"], True),
+    (
+        "freq-along-memory",
+        ["frequencies", "--along", "--points", "90000", "--n-elements", "300", "--out", "x.npz"],
+        ["--along", "memory"],
+        True,
+    ),
     ("freq-lengths-huge", ["frequencies", "--lengths", "1e308", "--out", "x.npz"], ["--lengths", "longest"], True),
     ("freq-lengths-nan", ["frequencies", "--lengths", "nan", "--out", "x.npz"], ["--lengths"], False),
     ("freq-profile-without-along", ["frequencies", "--v-max", "3", "--out", "x.npz"], ["--v-max", "--along"], False),
@@ -266,8 +311,15 @@ def folder(tmp_path, monkeypatch):
     def reached(*args, **kwargs):
         raise AssertionError("the command reached the computation: its input was not refused")
 
-    for module, name in ((jh, "simulate"), (jh, "sweep"), (jh, "track_modes"), (jh, "natural_frequencies"),
-                         (reproduce, "reproduce"), (design, "max_tolerable_xi"), (design, "allocate_tolerances")):
+    for module, name in (
+        (jh, "simulate"),
+        (jh, "sweep"),
+        (jh, "track_modes"),
+        (jh, "natural_frequencies"),
+        (reproduce, "reproduce"),
+        (design, "max_tolerable_xi"),
+        (design, "allocate_tolerances"),
+    ):
         monkeypatch.setattr(module, name, reached)
     make_folder(tmp_path)
     monkeypatch.chdir(tmp_path)
@@ -281,8 +333,21 @@ def _warm():
         cwd = os.getcwd()
         os.chdir(d)
         try:
-            main(["simulate", "--t-end", "1e30", "--j-max", "0.5", "--trip-time", "3", "--brake-deceleration", "2",
-                  "--out", "x.npz"])
+            main(
+                [
+                    "simulate",
+                    "--t-end",
+                    "1e30",
+                    "--j-max",
+                    "0.5",
+                    "--trip-time",
+                    "3",
+                    "--brake-deceleration",
+                    "2",
+                    "--out",
+                    "x.npz",
+                ]
+            )
             main(["simulate", "--t-end", "1e30", "--out", "x.npz"])
             main(["tolerance", "--samples", "90000", "--plot", "p.png", "--out", "x.json"])
         finally:
@@ -309,11 +374,15 @@ def test_cli_case_count():
     assert len(CLI_CASES) >= 60
 
 
-@pytest.mark.parametrize("argv", [
-    ["simulate", "--t-end", "1e30", "--out", "x.npz"],
-    ["sweep", "--xi", "0:0.002:99999999999", "--out", "x.npz"],
-    ["simulate", "--config", "binary.toml", "--out", "x.npz"],
-], ids=["t-end", "sweep-count", "binary-config"])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--t-end", "1e30", "--out", "x.npz"],
+        ["sweep", "--xi", "0:0.002:99999999999", "--out", "x.npz"],
+        ["simulate", "--config", "binary.toml", "--out", "x.npz"],
+    ],
+    ids=["t-end", "sweep-count", "binary-config"],
+)
 def test_real_process_prints_exactly_one_line(argv, folder):
     proc = subprocess.run([sys.executable, "-m", "jaxhoist.cli", *argv], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
@@ -329,35 +398,84 @@ API_CASES = [  # id, call, exception, words
     ("trapezoidal-complex", lambda: jh.TrapezoidalProfile(v_max=16 + 1j), TypeError, ["v_max", "complex"]),
     ("s-curve-complex", lambda: jh.SCurveProfile(j_max=0.5j), TypeError, ["j_max", "complex"]),
     ("tabulated-complex", lambda: jh.TabulatedProfile(TAB_T, TAB_T + 30 + 0j), TypeError, ["l", "complex"]),
-    ("emergency-complex", lambda: jh.EmergencyStop(jh.TrapezoidalProfile(), t_trip=3.0, deceleration=2 + 1j),
-     TypeError, ["deceleration", "complex"]),
+    (
+        "emergency-complex",
+        lambda: jh.EmergencyStop(jh.TrapezoidalProfile(), t_trip=3.0, deceleration=2 + 1j),
+        TypeError,
+        ["deceleration", "complex"],
+    ),
     ("constant-complex", lambda: jh.ConstantLength(length=500 + 0j), TypeError, ["length", "complex"]),
-    ("limits-elements", lambda: limits.check_run(P, jh.TrapezoidalProfile(), jh.SolverConfig(n_elements=10**6)),
-     ValueError, ["n_elements", "1,000"]),
-    ("limits-steps", lambda: limits.check_run(P, jh.TrapezoidalProfile(), jh.SolverConfig(t_end=1e30)),
-     ValueError, ["t_end", "steps"]),
-    ("limits-duration", lambda: limits.check_run(P, jh.TrapezoidalProfile(v_max=1e-9), jh.SolverConfig()),
-     ValueError, ["duration", "steps"]),
-    ("limits-designs", lambda: limits.check_run(P, jh.TrapezoidalProfile(), jh.SolverConfig(t_end=1.0),
-                                                designs=10**9), ValueError, ["designs", "100,000"]),
-    ("limits-memory", lambda: limits.check_run(P, jh.TrapezoidalProfile(), jh.SolverConfig(), designs=90000),
-     ValueError, ["memory"]),
-    ("limits-length", lambda: limits.check_run(P, jh.ConstantLength(1e9), jh.SolverConfig()), ValueError,
-     ["profile.length", "longest rope"]),
-    ("limits-phase", lambda: limits.check_run(P, jh.TrapezoidalProfile(a_max=1e12), jh.SolverConfig()), ValueError,
-     ["phase"]),
-    ("limits-iterations", lambda: limits.check_run(P, jh.ConstantLength(), jh.SolverConfig(contact_iterations=10**9)),
-     ValueError, ["contact_iterations"]),
-    ("limits-labels", lambda: limits.check_run(P, jh.ConstantLength(), jh.SolverConfig(n_elements=5000),
-                                               labels={"n_elements": "--n-elements"}), ValueError, ["--n-elements"]),
+    (
+        "limits-elements",
+        lambda: limits.check_run(P, jh.TrapezoidalProfile(), jh.SolverConfig(n_elements=10**6)),
+        ValueError,
+        ["n_elements", "1,000"],
+    ),
+    (
+        "limits-steps",
+        lambda: limits.check_run(P, jh.TrapezoidalProfile(), jh.SolverConfig(t_end=1e30)),
+        ValueError,
+        ["t_end", "steps"],
+    ),
+    (
+        "limits-duration",
+        lambda: limits.check_run(P, jh.TrapezoidalProfile(v_max=1e-9), jh.SolverConfig()),
+        ValueError,
+        ["duration", "steps"],
+    ),
+    (
+        "limits-designs",
+        lambda: limits.check_run(P, jh.TrapezoidalProfile(), jh.SolverConfig(t_end=1.0), designs=10**9),
+        ValueError,
+        ["designs", "100,000"],
+    ),
+    (
+        "limits-memory",
+        lambda: limits.check_run(P, jh.TrapezoidalProfile(), jh.SolverConfig(), designs=90000),
+        ValueError,
+        ["memory"],
+    ),
+    (
+        "limits-length",
+        lambda: limits.check_run(P, jh.ConstantLength(1e9), jh.SolverConfig()),
+        ValueError,
+        ["profile.length", "longest rope"],
+    ),
+    (
+        "limits-phase",
+        lambda: limits.check_run(P, jh.TrapezoidalProfile(a_max=1e12), jh.SolverConfig()),
+        ValueError,
+        ["phase"],
+    ),
+    (
+        "limits-iterations",
+        lambda: limits.check_run(P, jh.ConstantLength(), jh.SolverConfig(contact_iterations=10**9)),
+        ValueError,
+        ["contact_iterations"],
+    ),
+    (
+        "limits-labels",
+        lambda: limits.check_run(
+            P, jh.ConstantLength(), jh.SolverConfig(n_elements=5000), labels={"n_elements": "--n-elements"}
+        ),
+        ValueError,
+        ["--n-elements"],
+    ),
     ("casefile-check-int", lambda: casefile.check(5), ValueError, ["table of tables"]),
-    ("casefile-build-limit", lambda: casefile.build(casefile.merge(casefile.paper_case(),
-                                                                   {"solver": {"n_elements": 10**19}})),
-     ValueError, ["n_elements", "limit"]),
+    (
+        "casefile-build-limit",
+        lambda: casefile.build(casefile.merge(casefile.paper_case(), {"solver": {"n_elements": 10**19}})),
+        ValueError,
+        ["n_elements", "limit"],
+    ),
     ("casefile-incomplete", lambda: casefile.build({"params": {}}), ValueError, ["incomplete"]),
     ("grid-count", lambda: __import__("jaxhoist.cli.parser", fromlist=["grid"]).grid("0:1:1e99"), Exception, ["1e99"]),
-    ("simulate-bad-type", lambda: jh.simulate(P, jh.TrapezoidalProfile(), "xi", jh.SolverConfig()), TypeError,
-     ["deviation"]),
+    (
+        "simulate-bad-type",
+        lambda: jh.simulate(P, jh.TrapezoidalProfile(), "xi", jh.SolverConfig()),
+        TypeError,
+        ["deviation"],
+    ),
 ]
 
 
@@ -434,8 +552,12 @@ def test_read_only_directory_for_an_unprivileged_user():
         os.chmod(base, 0o755)
         (base / "ro").mkdir()
         os.chmod(base / "ro", 0o555)
-        for argv in (["frequencies", "--out", "ro/f.npz"], ["sweep", "--xi", "0:1e-3:2", "--out", "ro/s.npz"],
-                     ["simulate", "--out", "ro/x.npz"], ["reproduce", "--out", "ro/rep"]):
+        for argv in (
+            ["frequencies", "--out", "ro/f.npz"],
+            ["sweep", "--xi", "0:1e-3:2", "--out", "ro/s.npz"],
+            ["simulate", "--out", "ro/x.npz"],
+            ["reproduce", "--out", "ro/rep"],
+        ):
             rc, err = _as_nobody(argv, base)
             lines = err.strip().splitlines()
             assert rc == 2 and len(lines) == 1 and "cannot create files in 'ro'" in lines[0], (argv, err)
@@ -485,9 +607,26 @@ def test_injected_enospc_one_line_naming_the_path(tmp_path, capsys, monkeypatch)
 
 def test_two_processes_racing_for_one_output(tmp_path):
     out = tmp_path / "f.npz"
-    procs = [subprocess.Popen([sys.executable, "-m", "jaxhoist.cli", "frequencies", "--lengths", length, "--count", "2",
-                               "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for length in ("30", "40")]
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "jaxhoist.cli",
+                "frequencies",
+                "--lengths",
+                length,
+                "--count",
+                "2",
+                "--out",
+                str(out),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for length in ("30", "40")
+    ]
     results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
     codes = sorted(rc for rc, _ in results)
     assert codes == [0, 2], results  # one wins; the other is refused at its check or at its atomic placement
@@ -526,9 +665,11 @@ def test_off_grid_jump_matches_a_grid_that_contains_it():
     dev = jh.DriveDeviation.paper()
     off = jh.TrapezoidalProfile(v_max=0.0105, a_max=1.0)  # jump at 10.5 ms: inside a 1 ms step, on a 0.5 ms grid
     on = jh.TrapezoidalProfile(v_max=0.011, a_max=1.0)  # jump at 11 ms: on both grids
-    runs = {(name, dt): jh.simulate(P, prof, dev, jh.SolverConfig(**{**SHORT, "dt": dt,
-                                                                     "record_every": round(0.01 / dt)}))
-            for name, prof in (("off", off), ("on", on)) for dt in (1e-3, 5e-4)}
+    runs = {
+        (name, dt): jh.simulate(P, prof, dev, jh.SolverConfig(**{**SHORT, "dt": dt, "record_every": round(0.01 / dt)}))
+        for name, prof in (("off", off), ("on", on))
+        for dt in (1e-3, 5e-4)
+    }
 
     def gap(name, field):
         a, b = (np.asarray(getattr(runs[(name, dt)], field)) for dt in (1e-3, 5e-4))
@@ -581,13 +722,30 @@ def test_sweep_reports_diverged_designs(tmp_path, capsys, monkeypatch):
 
 # --- property tests -------------------------------------------------------------------------------------------------
 @pytest.mark.slow
-@settings(max_examples=4, deadline=None,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
+)
 @given(xi=st.floats(0.0, 2e-3), kappa=st.floats(0.0, 2e-3), v_max=st.floats(2.0, 20.0), a_max=st.floats(0.2, 2.0))
 def test_any_valid_input_runs_with_finite_output(xi, kappa, v_max, a_max, tmp_path):
     out = tmp_path / f"run-{time.monotonic_ns()}.npz"
-    argv = ["simulate", "--xi", repr(xi), "--kappa-s", repr(kappa), "--v-max", repr(v_max), "--a-max", repr(a_max),
-            "--t-end", "0.2", "--n-elements", "2", "--out", str(out), "--quiet"]
+    argv = [
+        "simulate",
+        "--xi",
+        repr(xi),
+        "--kappa-s",
+        repr(kappa),
+        "--v-max",
+        repr(v_max),
+        "--a-max",
+        repr(a_max),
+        "--t-end",
+        "0.2",
+        "--n-elements",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     assert main(argv) == 0
     d = np.load(out)
     for key in ("tension_bottom", "tension_top", "conveyance_disp", "conveyance_acc", "deviation"):
@@ -596,9 +754,17 @@ def test_any_valid_input_runs_with_finite_output(xi, kappa, v_max, a_max, tmp_pa
 
 BAD_VALUES = st.sampled_from(["nan", "inf", "-inf", "-1", "-1e308", "1e400", "abc", "", "0x10", "1e-400"])
 OPTIONS = {  # option -> words, one of which the message must name
-    "--dt": ["dt"], "--t-end": ["t_end", "t-end"], "--v-max": ["v_max", "v-max"], "--a-max": ["a_max", "a-max"],
-    "--l0": ["l0"], "--l-max": ["l_max", "l-max"], "--kappa-s": ["kappa_s", "kappa-s"], "--xi": ["xi"],
-    "--record-dt": ["record-dt"], "--j-max": ["j_max", "j-max"], "--n-elements": ["n_elements", "n-elements"],
+    "--dt": ["dt"],
+    "--t-end": ["t_end", "t-end"],
+    "--v-max": ["v_max", "v-max"],
+    "--a-max": ["a_max", "a-max"],
+    "--l0": ["l0"],
+    "--l-max": ["l_max", "l-max"],
+    "--kappa-s": ["kappa_s", "kappa-s"],
+    "--xi": ["xi"],
+    "--record-dt": ["record-dt"],
+    "--j-max": ["j_max", "j-max"],
+    "--n-elements": ["n_elements", "n-elements"],
 }
 
 
@@ -633,14 +799,24 @@ def test_any_case_file_loads_or_fails_naming_it(data):
             assert isinstance(case, dict)
 
 
-JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=5),
-                    lambda kids: st.lists(kids, max_size=3) | st.dictionaries(st.text(max_size=8), kids, max_size=3),
-                    max_leaves=10)
-CASES = st.fixed_dictionaries({"case": st.dictionaries(
-    st.sampled_from(["params", "profile", "solver", "deviation", "x"]),
-    st.dictionaries(st.sampled_from(["kind", "n_elements", "rho", "base", "xi", "dt", "n_ropes"]),
-                    st.integers() | st.text(max_size=4) | st.floats() | JSON, max_size=3),
-    max_size=3)})
+JSON = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=5),
+    lambda kids: st.lists(kids, max_size=3) | st.dictionaries(st.text(max_size=8), kids, max_size=3),
+    max_leaves=10,
+)
+CASES = st.fixed_dictionaries(
+    {
+        "case": st.dictionaries(
+            st.sampled_from(["params", "profile", "solver", "deviation", "x"]),
+            st.dictionaries(
+                st.sampled_from(["kind", "n_elements", "rho", "base", "xi", "dt", "n_ropes"]),
+                st.integers() | st.text(max_size=4) | st.floats() | JSON,
+                max_size=3,
+            ),
+            max_size=3,
+        )
+    }
+)
 
 
 @settings(max_examples=40, deadline=None)

@@ -1,4 +1,5 @@
 """Safe output (jaxhoist.io): validation before work, one atomic writer, symlinks, races, umask, signals, full disks."""
+
 import errno
 import json
 import os
@@ -38,9 +39,19 @@ PRELUDE = textwrap.dedent("""
 
 
 def child(code, *args, **kwargs):
-    return subprocess.Popen([kwargs.pop("python", sys.executable), "-c", PRELUDE + textwrap.dedent(code),
-                             kwargs.pop("io_file", str(IO_FILE)), *map(str, args)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
+    return subprocess.Popen(
+        [
+            kwargs.pop("python", sys.executable),
+            "-c",
+            PRELUDE + textwrap.dedent(code),
+            kwargs.pop("io_file", str(IO_FILE)),
+            *map(str, args),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kwargs,
+    )
 
 
 def names(d):
@@ -103,8 +114,9 @@ CHECK_CASES = [  # id, setup, paths, overwrite, error (None: valid), words in th
 ]
 
 
-@pytest.mark.parametrize("setup,paths,overwrite,error,words", [c[1:] for c in CHECK_CASES],
-                         ids=[c[0] for c in CHECK_CASES])
+@pytest.mark.parametrize(
+    "setup,paths,overwrite,error,words", [c[1:] for c in CHECK_CASES], ids=[c[0] for c in CHECK_CASES]
+)
 def test_check_outputs(setup, paths, overwrite, error, words, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     if setup:
@@ -249,14 +261,19 @@ def test_two_writers_racing_for_one_name(hardlinks, tmp_path):
 
 
 # --- file mode follows the umask --------------------------------------------------------------------------------
-@pytest.mark.parametrize("umask,mode", [(0o027, 0o640), (0o077, 0o600), (0o002, 0o664), (0o022, 0o644)],
-                         ids=["027", "077", "002", "022"])
+@pytest.mark.parametrize(
+    "umask,mode", [(0o027, 0o640), (0o077, 0o600), (0o002, 0o664), (0o022, 0o644)], ids=["027", "077", "002", "022"]
+)
 def test_mode_follows_umask(umask, mode, tmp_path):
-    p = child("""
+    p = child(
+        """
         os.umask(int(sys.argv[2], 8))
         io.write_atomic(sys.argv[3], lambda fh: fh.write(b"x"))
         print(oct(os.umask(0)))
-    """, oct(umask), tmp_path / "f.txt")
+    """,
+        oct(umask),
+        tmp_path / "f.txt",
+    )
     stdout, stderr = p.communicate(timeout=60)
     assert p.returncode == 0, stderr
     assert stat.S_IMODE(os.stat(tmp_path / "f.txt").st_mode) == mode
@@ -331,7 +348,8 @@ def test_read_only_directory_unprivileged(tmp_path):
         pythons = [py for py in (sys.executable, shutil.which("python3", path=os.defpath)) if py and _runs(py, drop)]
         if not pythons:
             pytest.skip("no Python interpreter the 'nobody' user can run")
-        p = child("""
+        p = child(
+            """
             out = []
             for d in ("ro", "rw"):
                 try:
@@ -345,7 +363,11 @@ def test_read_only_directory_unprivileged(tmp_path):
             except PermissionError as e:
                 out.append(str(e))
             print(json.dumps([os.geteuid()] + out))
-        """, python=pythons[0], io_file=base / "io.py", **drop)
+        """,
+            python=pythons[0],
+            io_file=base / "io.py",
+            **drop,
+        )
         stdout, stderr = p.communicate(timeout=60)
         assert p.returncode == 0, stderr
         uid, ro, rw, secret = json.loads(stdout)
@@ -368,8 +390,9 @@ DIR_CASES = [  # id, setup, directory, names, overwrite, error
 ]
 
 
-@pytest.mark.parametrize("setup,directory,files,overwrite,error", [c[1:] for c in DIR_CASES],
-                         ids=[c[0] for c in DIR_CASES])
+@pytest.mark.parametrize(
+    "setup,directory,files,overwrite,error", [c[1:] for c in DIR_CASES], ids=[c[0] for c in DIR_CASES]
+)
 def test_prepare_output_dir(setup, directory, files, overwrite, error, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     if setup:
@@ -395,8 +418,14 @@ def test_prepare_output_dir(setup, directory, files, overwrite, error, tmp_path,
 
 
 # --- save_* -----------------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("obj,where", [(float("nan"), "the top level"), ({"a": [1.0, float("inf")]}, "['a'][1]"),
-                                       ({"m": np.array([0.0, np.nan])}, "['m'][1]")])
+@pytest.mark.parametrize(
+    "obj,where",
+    [
+        (float("nan"), "the top level"),
+        ({"a": [1.0, float("inf")]}, "['a'][1]"),
+        ({"m": np.array([0.0, np.nan])}, "['m'][1]"),
+    ],
+)
 def test_json_refuses_nan_naming_the_path(obj, where, tmp_path):
     with pytest.raises(ValueError, match=r"^cannot write '.*s.json': .* at " + where.replace("[", r"\[")):
         io.save_json(tmp_path / "s.json", obj)

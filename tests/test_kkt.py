@@ -1,4 +1,5 @@
 """Saddle-point solves: dense reference, structured elimination, impact projection."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -38,7 +39,7 @@ def test_impact_projection_conserves_momentum():
     w_att = jnp.concatenate([jnp.zeros(2 * LAY.k), jnp.ones(2 * LAY.k)])
     V1, mu = PROJECT(M, G, w_att, V, jnp.zeros(4 * LAY.k))
     np.testing.assert_allclose(float(r @ M @ V1), p0, rtol=1e-12)
-    np.testing.assert_allclose(np.asarray(G @ V1)[2 * LAY.k:], 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(G @ V1)[2 * LAY.k :], 0.0, atol=1e-12)
     # With the prescribed upper ends too, the change is exactly the upper-end impulses.
     w_all = jnp.ones(4 * LAY.k)
     V2, mu2 = PROJECT(M, G, w_all, V, jnp.zeros(4 * LAY.k))
@@ -94,16 +95,18 @@ def test_block_tridiagonal_solve_against_dense(m):
     rng = np.random.default_rng(m)
     s, r = 4, 3
     D = rng.normal(size=(m, s, s)) + 8 * np.eye(s)
-    L = rng.normal(size=(m, s, s)); L[0] = 0
-    U = rng.normal(size=(m, s, s)); U[-1] = 0
+    L = rng.normal(size=(m, s, s))
+    L[0] = 0
+    U = rng.normal(size=(m, s, s))
+    U[-1] = 0
     B = rng.normal(size=(m, s, r))
     dense = np.zeros((m * s, m * s))
     for j in range(m):
-        dense[j * s:(j + 1) * s, j * s:(j + 1) * s] = D[j]
+        dense[j * s : (j + 1) * s, j * s : (j + 1) * s] = D[j]
         if j > 0:
-            dense[j * s:(j + 1) * s, (j - 1) * s:j * s] = L[j]
+            dense[j * s : (j + 1) * s, (j - 1) * s : j * s] = L[j]
         if j < m - 1:
-            dense[j * s:(j + 1) * s, (j + 1) * s:(j + 2) * s] = U[j]
+            dense[j * s : (j + 1) * s, (j + 1) * s : (j + 2) * s] = U[j]
     X = kkt.block_tridiagonal_solve(*(jnp.asarray(a) for a in (L, D, U, B)))
     ref = np.linalg.solve(dense, B.reshape(m * s, r)).reshape(m, s, r)
     np.testing.assert_allclose(np.asarray(X), ref, rtol=1e-12, atol=1e-13)

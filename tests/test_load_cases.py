@@ -11,7 +11,9 @@ only four programs: the emergency stop, hoisting, the S-curve and the tabulated 
 lowering reference is the paper's descent inside an emergency stop that trips after the
 horizon. Within the run its kinematics are the descent's exactly, and it shares the emergency
 stop's program. The same configuration drives notebooks/load_cases.ipynb in its fast setting,
-so the persistent compilation cache of a test session serves both.
+so the persistent compilation cache of a test session serves both. Every test that simulates is
+marked slow: whichever runs first compiles a program (30-90 s on two cores; about 1 min for the
+whole file once the cache holds the four programs).
 """
 
 import functools
@@ -98,6 +100,7 @@ LOG_TIMES = np.arange(301) * 0.05  # 0 .. 15 s every 0.05 s
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_hoisting_starts_from_the_static_state_of_the_frozen_length():
     up = hoisting(1e-3)  # e = xi (l - l_start) = 0 at t = 0: the drum error does not act yet
     frozen = simulate(frozen_length(L_MAX, LOG_TIMES), deviation(), CFG_LOG)
@@ -122,6 +125,7 @@ def test_hoisting_starts_from_the_static_state_of_the_frozen_length():
     assert np.all((T - STATIC > 1000.0) & (T - STATIC < 1500.0))  # 1373 N at 1566 m (n = 3)
 
 
+@pytest.mark.slow
 def test_hoisting_mirrors_the_lowering_physics():
     """A radius error xi on drum 2 pays out e_2 = xi (l - l_start) more rope than drum 1.
 
@@ -166,6 +170,7 @@ def test_hoisting_mirrors_the_lowering_physics():
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_tabulated_log_of_the_descent_reproduces_its_response():
     # The first 15 s of the descent: l = l0 + t^2 / 2 from rest (a = 1 m/s^2 until 16 s; a(t) jumps
     # only at t = 0 there, and the log starts from rest like the descent, so both jump at t = 0 in
@@ -194,6 +199,7 @@ def test_tabulated_log_of_the_descent_reproduces_its_response():
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_emergency_stop_brakes_at_the_prescribed_deceleration():
     profile, res = stop_profile(OFF_GRID), stop(OFF_GRID)
     t = res.t
@@ -224,6 +230,7 @@ def test_emergency_stop_brakes_at_the_prescribed_deceleration():
     np.testing.assert_allclose(res.tension_bottom[late_braking].mean(), M_C * (G + DECEL) / 2, rtol=0.01)
 
 
+@pytest.mark.slow
 def test_emergency_stop_lands_on_off_grid_jumps():
     """Both jumps of a(t), at the brake and at the stop, lie half a step off the grid. The run that
     sub-steps onto them must equal the run with both jumps on the grid, shifted by the 0.5 ms: an
@@ -247,6 +254,7 @@ def test_emergency_stop_lands_on_off_grid_jumps():
     assert unshifted > 5 * 2e-5  # measured 2.0e-4 m: a dt / 2 error in the jump time fails the tolerance
 
 
+@pytest.mark.slow
 def test_emergency_stop_peak_tension_and_slack_after_the_stop_are_reported():
     profile = stop_profile(OFF_GRID)
     res = stop(OFF_GRID, xi=1e-3, kappa_s=1e-3)  # the paper's drums of Figure 6
@@ -279,6 +287,7 @@ def test_emergency_stop_peak_tension_and_slack_after_the_stop_are_reported():
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_scurve_has_no_restart_and_a_smaller_dynamic_load():
     """With a(t) continuous the S-curve has no jump to restart at, and the conveyance follows its
     quasi-static load m_c (g - a(t)) / k closely: a jerk j excites the rope-conveyance mode of
@@ -310,6 +319,7 @@ def test_scurve_has_no_restart_and_a_smaller_dynamic_load():
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_acceleration_phase_shorter_than_a_step():
     """a_max = 1e6 m/s^2 reaches 16 m/s in 16 us, inside the first 1 ms step: sub-stepping lands
     on its end. The motion is a velocity step, and a step of 16 m/s at the drum sends an

@@ -1,4 +1,5 @@
 """Metrics against hand-computed values on synthetic results, and their gradients."""
+
 import json
 
 import jax
@@ -69,11 +70,21 @@ def _full(t, Tb, Tt=None, slack=None, acc=None, length=None):
     """A complete jh.Result from the given fields (zeros elsewhere; unknown newer fields None)."""
     n, k = Tb.shape
     z = np.zeros((n, k))
-    fields = dict(t=t, length=30.0 + t if length is None else length, tension_bottom=Tb,
-                  tension_top=Tb + 50e3 if Tt is None else Tt, torque_top=z, torque_bottom=z,
-                  conveyance_disp=np.zeros((n, 3)), conveyance_acc=np.zeros((n, 3)) if acc is None else acc,
-                  slack=np.zeros((n, k), bool) if slack is None else slack, mask=np.ones((n, k)), deviation=z,
-                  constraint_residual=np.zeros(n), valid=np.ones(n, bool))
+    fields = dict(
+        t=t,
+        length=30.0 + t if length is None else length,
+        tension_bottom=Tb,
+        tension_top=Tb + 50e3 if Tt is None else Tt,
+        torque_top=z,
+        torque_bottom=z,
+        conveyance_disp=np.zeros((n, 3)),
+        conveyance_acc=np.zeros((n, 3)) if acc is None else acc,
+        slack=np.zeros((n, k), bool) if slack is None else slack,
+        mask=np.ones((n, k)),
+        deviation=z,
+        constraint_residual=np.zeros(n),
+        valid=np.ones(n, bool),
+    )
     return jh.Result(**{f: (jnp.asarray(fields[f]) if f in fields else None) for f in jh.Result._fields})
 
 
@@ -258,8 +269,16 @@ def test_summary_is_strict_json_with_hand_values():
 
 def test_tolerance_units():
     u = metrics.tolerance_units(0.001, 0.002, 2.5)
-    assert u == pytest.approx({"radius_mm": 2.5, "diameter_mm": 5.0, "payout_mm_per_m": 1.0,
-                               "out_of_roundness_amplitude_mm": 5.0, "roundness_mm": 10.0}, rel=1e-12)
+    assert u == pytest.approx(
+        {
+            "radius_mm": 2.5,
+            "diameter_mm": 5.0,
+            "payout_mm_per_m": 1.0,
+            "out_of_roundness_amplitude_mm": 5.0,
+            "roundness_mm": 10.0,
+        },
+        rel=1e-12,
+    )
     np.testing.assert_allclose(metrics.tolerance_units(np.array([0.0, 4e-4]), 0.0, 2.0)["diameter_mm"], [0.0, 1.6])
 
 

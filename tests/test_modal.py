@@ -1,4 +1,5 @@
 """Natural frequencies of the frozen system against closed-form frequency equations."""
+
 import numpy as np
 import pytest
 from scipy.optimize import brentq
@@ -26,7 +27,7 @@ def closed_form_hz(p, l, w_max):
     cu, ct = np.sqrt(Qa / rho), np.sqrt(Qd / J)
     bu, bt = (lambda w: w / cu), (lambda w: w / ct)
     eqs = [
-        lambda w: -w**2 * m_c * np.sin(bu(w) * l) + 2 * Qa * bu(w) * np.cos(bu(w) * l),
+        lambda w: -(w**2) * m_c * np.sin(bu(w) * l) + 2 * Qa * bu(w) * np.cos(bu(w) * l),
         lambda w: (4 * kc * r2**2 - w**2 * Jcz) * np.sin(bu(w) * l) + 0.5 * d**2 * Qa * bu(w) * np.cos(bu(w) * l),
         lambda w: (8 * kc * r1**2 - w**2 * Jcx) * np.sin(bt(w) * l) + 2 * Qd * bt(w) * np.cos(bt(w) * l),
     ]

@@ -1,4 +1,5 @@
 """Motion profiles (values, closed forms, exact derivatives, dictionaries) and drive deviation."""
+
 import json
 import math
 
@@ -39,8 +40,9 @@ def test_profile_derivatives_consistent():
 
 def test_deviation_derivatives_against_autodiff():
     prof = jh.TrapezoidalProfile()
-    dev = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=jnp.array([0.2, -1.0]),
-                            xi=jnp.array([0.0, 1e-3]))
+    dev = jh.DriveDeviation(
+        kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=jnp.array([0.2, -1.0]), xi=jnp.array([0.0, 1e-3])
+    )
     R = 2.5
 
     def e_of_t(t):
@@ -51,8 +53,9 @@ def test_deviation_derivatives_against_autodiff():
         l, v, a = prof.kinematics(t)
         _, de, dde = dev.displacement(l, v, a, prof.l0, R)
         np.testing.assert_allclose(np.asarray(jax.jacfwd(e_of_t)(t)), np.asarray(de), rtol=1e-12, atol=1e-15)
-        np.testing.assert_allclose(np.asarray(jax.jacfwd(jax.jacfwd(e_of_t))(t)), np.asarray(dde),
-                                   rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(
+            np.asarray(jax.jacfwd(jax.jacfwd(e_of_t))(t)), np.asarray(dde), rtol=1e-10, atol=1e-14
+        )
 
 
 def test_paper_deviation_and_broadcast():
@@ -207,6 +210,7 @@ def test_scurve_validation():
 
 # --- Tabulated ----------------------------------------------------------------------------------
 
+
 def _knots(n=25, t_end=10.0, seed=0):
     rng = np.random.default_rng(seed)
     return np.sort(np.r_[0.0, rng.uniform(0.0, t_end, n - 2), t_end])
@@ -215,8 +219,11 @@ def _knots(n=25, t_end=10.0, seed=0):
 def test_tabulated_reproduces_cubic_and_quadratic():
     t = _knots()
     x = jnp.asarray(np.random.default_rng(1).uniform(0.0, 9.99, 50))
-    cubic = (lambda s: 100 + 2 * s + 0.3 * s**2 + 0.05 * s**3, lambda s: 2 + 0.6 * s + 0.15 * s**2,
-             lambda s: 0.6 + 0.3 * s)
+    cubic = (
+        lambda s: 100 + 2 * s + 0.3 * s**2 + 0.05 * s**3,
+        lambda s: 2 + 0.6 * s + 0.15 * s**2,
+        lambda s: 0.6 + 0.3 * s,
+    )
     quadratic = (lambda s: 40 + 1.5 * s + 0.25 * s**2, lambda s: 1.5 + 0.5 * s, lambda s: 0.5 + 0 * s)
     for f, df, ddf in (cubic, quadratic):
         p = TabulatedProfile(t, f(t))
@@ -264,15 +271,18 @@ def test_tabulated_ends_and_interface():
     assert float(p.kinematics(2.5, -1)[2]) == float(p.kinematics(2.5, +1)[2])
 
 
-@pytest.mark.parametrize("t, l, match", [
-    ([0.0, 1.0, 1.0, 2.0], [1.0, 2.0, 3.0, 4.0], r"t\[2\] = 1 s is not greater than t\[1\]"),
-    ([0.5, 1.0, 2.0, 3.0], [1.0, 2.0, 3.0, 4.0], r"t\[0\] = 0.5 s"),
-    ([0.0, 1.0, 2.0], [1.0, 2.0, 3.0], "at least 4"),
-    ([0.0, 1.0, 2.0, 3.0], [1.0, 2.0, 3.0], "equal lengths"),
-    ([0.0, 1.0, 2.0, 3.0], [1.0, 2.0, np.nan, 4.0], r"l\[2\] = nan is not finite"),
-    ([0.0, 1.0, 2.0, 3.0], [1.0, -2.0, 3.0, 4.0], r"l\[1\] = -2 m is out of range"),
-    ([[0.0, 1.0, 2.0, 3.0]], [[1.0, 2.0, 3.0, 4.0]], "must be 1-D"),
-])
+@pytest.mark.parametrize(
+    "t, l, match",
+    [
+        ([0.0, 1.0, 1.0, 2.0], [1.0, 2.0, 3.0, 4.0], r"t\[2\] = 1 s is not greater than t\[1\]"),
+        ([0.5, 1.0, 2.0, 3.0], [1.0, 2.0, 3.0, 4.0], r"t\[0\] = 0.5 s"),
+        ([0.0, 1.0, 2.0], [1.0, 2.0, 3.0], "at least 4"),
+        ([0.0, 1.0, 2.0, 3.0], [1.0, 2.0, 3.0], "equal lengths"),
+        ([0.0, 1.0, 2.0, 3.0], [1.0, 2.0, np.nan, 4.0], r"l\[2\] = nan is not finite"),
+        ([0.0, 1.0, 2.0, 3.0], [1.0, -2.0, 3.0, 4.0], r"l\[1\] = -2 m is out of range"),
+        ([[0.0, 1.0, 2.0, 3.0]], [[1.0, 2.0, 3.0, 4.0]], "must be 1-D"),
+    ],
+)
 def test_tabulated_bad_input(t, l, match):
     with pytest.raises(ValueError, match=match):
         TabulatedProfile(t, l)
@@ -302,16 +312,19 @@ def test_tabulated_csv_round_trip(tmp_path):
     np.testing.assert_allclose(np.asarray(q.l), 25.0 + t + 0.01 * t**3, rtol=1e-13)
 
 
-@pytest.mark.parametrize("text, l0, match", [
-    ("x,y\n0,1\n", None, r"row 1: header 'x,y'"),
-    ("t,l\n0,1\n1,abc\n", None, r"row 3: '1,abc' must be two numbers"),
-    ("t,l\n0,1\n1,2,3\n", None, r"row 3"),
-    ("t,l\n0,1\n1,inf\n", None, r"row 3: .* not finite"),
-    ("t,l\n0,1\n1,2\n1,3\n2,4\n", None, r"row 4: t\[2\] = 1 s is not greater"),
-    ("t,l\n0,1\n1,2\n2,3\n", None, "at least 4"),
-    ("t,v\n0,1\n1,2\n2,3\n3,3\n", None, "l0 .* is required"),
-    ("t,l\n0,1\n1,2\n2,3\n3,3\n", 5.0, "l0 is only used"),
-])
+@pytest.mark.parametrize(
+    "text, l0, match",
+    [
+        ("x,y\n0,1\n", None, r"row 1: header 'x,y'"),
+        ("t,l\n0,1\n1,abc\n", None, r"row 3: '1,abc' must be two numbers"),
+        ("t,l\n0,1\n1,2,3\n", None, r"row 3"),
+        ("t,l\n0,1\n1,inf\n", None, r"row 3: .* not finite"),
+        ("t,l\n0,1\n1,2\n1,3\n2,4\n", None, r"row 4: t\[2\] = 1 s is not greater"),
+        ("t,l\n0,1\n1,2\n2,3\n", None, "at least 4"),
+        ("t,v\n0,1\n1,2\n2,3\n3,3\n", None, "l0 .* is required"),
+        ("t,l\n0,1\n1,2\n2,3\n3,3\n", 5.0, "l0 is only used"),
+    ],
+)
 def test_tabulated_csv_errors(tmp_path, text, l0, match):
     f = tmp_path / "bad.csv"
     f.write_text(text)
@@ -329,6 +342,7 @@ def test_tabulated_many_samples():
 
 
 # --- Emergency stop -----------------------------------------------------------------------------
+
 
 def test_emergency_stop_during_cruise():
     base = TrapezoidalProfile()  # cruise at 16 m/s from 16 s to 96 s, l = 158 + 16 (t - 16)
@@ -425,8 +439,9 @@ def test_kinds_and_dict_errors():
     with pytest.raises(ValueError, match="needs the key 'deceleration'"):
         profile_from_dict({"kind": "emergency-stop", "base": {"kind": "constant"}, "t_trip": 1.0})
     with pytest.raises(ValueError, match="key 'bogus' is not valid for kind 'constant'"):
-        profile_from_dict({"kind": "emergency-stop", "base": {"kind": "constant", "bogus": 1},
-                           "t_trip": 1.0, "deceleration": 1.0})
+        profile_from_dict(
+            {"kind": "emergency-stop", "base": {"kind": "constant", "bogus": 1}, "t_trip": 1.0, "deceleration": 1.0}
+        )
 
 
 def _check_grad(make, x0, t, rel_step=1e-6, rtol=1e-6):

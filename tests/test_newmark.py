@@ -1,4 +1,5 @@
 """Generalized-alpha (Chung-Hulbert) time stepping: spectrum, order, Newmark limit, damping."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -42,7 +43,7 @@ def test_coefficients():
     assert (co.alpha_m, co.alpha_f, co.beta, co.gamma) == (0.5, 0.5, 0.25, 0.5)
     assert (co.beta_eff, co.gamma_eff) == (0.25, 0.5)
     co = nm.alpha_coefficients(0.5)
-    np.testing.assert_allclose([co.alpha_m, co.alpha_f, co.gamma, co.beta], [0.0, 1 / 3, 5 / 6, (4 / 3)**2 / 4])
+    np.testing.assert_allclose([co.alpha_m, co.alpha_f, co.gamma, co.beta], [0.0, 1 / 3, 5 / 6, (4 / 3) ** 2 / 4])
     assert nm.newmark_coefficients().is_newmark and not co.is_newmark
     with pytest.raises(ValueError, match="rho_inf"):
         nm.alpha_coefficients(1.5)
@@ -85,19 +86,21 @@ def _two_mass_problem(dt, co, t_end=5.0):
     def exact(t):
         e = np.exp(-z * wn * t)
         x = e * (C1 * np.cos(wd * t) + C2 * np.sin(wd * t)) + (X * np.exp(1j * W * t)).real
-        v = (e * ((-z * wn * C1 + wd * C2) * np.cos(wd * t) + (-z * wn * C2 - wd * C1) * np.sin(wd * t))
-             + (1j * W * X * np.exp(1j * W * t)).real)
+        v = (
+            e * ((-z * wn * C1 + wd * C2) * np.cos(wd * t) + (-z * wn * C2 - wd * C1) * np.sin(wd * t))
+            + (1j * W * X * np.exp(1j * W * t)).real
+        )
         return x, v
 
-    system = (jnp.diag(jnp.array([m1, m2])), jnp.diag(jnp.array([c1, c2])), jnp.diag(jnp.array([k1, k2])),
-              jnp.zeros(2))
+    system = (jnp.diag(jnp.array([m1, m2])), jnp.diag(jnp.array([c1, c2])), jnp.diag(jnp.array([k1, k2])), jnp.zeros(2))
     G = jnp.array([[1.0, -1.0]])
     one = jnp.ones(1)
     b = lambda t: B * jnp.sin(W * t)[None]
     Q = jnp.array([x0 + B * np.sin(0.0), x0])
     V = jnp.array([v0 + B * W, v0])
-    A, _ = nm.consistent_acceleration(system, ConstraintRows(G, b(0.0), one, one), -W**2 * b(0.0), Q, V, dt,
-                                      co.beta_eff)
+    A, _ = nm.consistent_acceleration(
+        system, ConstraintRows(G, b(0.0), one, one), -(W**2) * b(0.0), Q, V, dt, co.beta_eff
+    )
     n = int(round(t_end / dt))
 
     @jax.jit
@@ -105,6 +108,7 @@ def _two_mass_problem(dt, co, t_end=5.0):
         def body(s, i):
             new, _ = nm.step(system, ConstraintRows(G, b((i + 1) * dt), one, one), nm.Kinematics(*s), dt, co)
             return tuple(new), None
+
         return jax.lax.scan(body, (Q, V, A, A), jnp.arange(n))[0]
 
     Q, V, _, _ = run(Q, V, A)

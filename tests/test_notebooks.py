@@ -1,5 +1,5 @@
 """Notebooks execute top to bottom (fast setting: JAXHOIST_FAST=1)."""
-import os
+
 from pathlib import Path
 
 import nbformat

@@ -1,5 +1,5 @@
 """Parameter containers: paper values, replace, validation at the boundary."""
-import jax.numpy as jnp
+
 import numpy as np
 import pytest
 
@@ -20,19 +20,35 @@ def test_paper_values_and_replace():
     np.testing.assert_allclose(np.asarray(p3.offsets), [1.0, 0.0, -1.0])
 
 
-@pytest.mark.parametrize("field,value,match", [
-    ("rho", -1.0, "rho"), ("Qa", 0.0, "Qa"), ("m_c", float("nan"), "m_c"), ("d", -0.1, "d"),
-    ("Qb", 1e12, "Qa\\*Qd"), ("Qa", [1.0, 2.0, 3.0], "Qa"), ("m_c", [1.0, 2.0], "m_c"), ("rho", "heavy", "rho"),
-])
+@pytest.mark.parametrize(
+    "field,value,match",
+    [
+        ("rho", -1.0, "rho"),
+        ("Qa", 0.0, "Qa"),
+        ("m_c", float("nan"), "m_c"),
+        ("d", -0.1, "d"),
+        ("Qb", 1e12, "Qa\\*Qd"),
+        ("Qa", [1.0, 2.0, 3.0], "Qa"),
+        ("m_c", [1.0, 2.0], "m_c"),
+        ("rho", "heavy", "rho"),
+    ],
+)
 def test_bad_params_name_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
         jh.HoistParams.paper(**{field: value})
 
 
-@pytest.mark.parametrize("kwargs,match", [
-    (dict(n_elements=0), "n_elements"), (dict(dt=-1e-3), "dt"), (dict(slack="soft"), "slack"),
-    (dict(record_every=0), "record_every"), (dict(t_end=float("inf")), "t_end"), (dict(initial="rest"), "initial"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(n_elements=0), "n_elements"),
+        (dict(dt=-1e-3), "dt"),
+        (dict(slack="soft"), "slack"),
+        (dict(record_every=0), "record_every"),
+        (dict(t_end=float("inf")), "t_end"),
+        (dict(initial="rest"), "initial"),
+    ],
+)
 def test_bad_config(kwargs, match):
     with pytest.raises(ValueError, match=match):
         jh.SolverConfig(**kwargs)
@@ -44,8 +60,13 @@ def test_bad_profile_and_steps():
     with pytest.raises(ValueError, match="v_max"):
         jh.TrapezoidalProfile(v_max=0.0)
     with pytest.raises(ValueError, match="record_every"):
-        jh.simulate(jh.HoistParams.paper(), jh.TrapezoidalProfile(), jh.DriveDeviation(),
-                    jh.SolverConfig(t_end=1.0, record_every=7))
+        jh.simulate(
+            jh.HoistParams.paper(),
+            jh.TrapezoidalProfile(),
+            jh.DriveDeviation(),
+            jh.SolverConfig(t_end=1.0, record_every=7),
+        )
     with pytest.raises(ValueError, match="t_end"):
-        jh.simulate(jh.HoistParams.paper(), jh.TrapezoidalProfile(), jh.DriveDeviation(),
-                    jh.SolverConfig(t_end=1.00005))
+        jh.simulate(
+            jh.HoistParams.paper(), jh.TrapezoidalProfile(), jh.DriveDeviation(), jh.SolverConfig(t_end=1.00005)
+        )

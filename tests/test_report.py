@@ -1,4 +1,5 @@
 """The HTML report: a self-contained page with every figure and table, strict summary.json, CSV."""
+
 import html.parser
 import json
 import shutil
@@ -29,9 +30,21 @@ def _result(scale=1.0):
     acc[:, 0] = 0.3 * np.sin(2 * np.pi * t)
     z = np.zeros(T.shape)
     l = np.asarray(PROFILE.kinematics(jnp.asarray(t))[0])
-    fields = dict(t=t, length=l, tension_bottom=T, tension_top=T + 11.5 * 9.81 * l[:, None], torque_top=z + 500.0,
-                  torque_bottom=z + 450.0, conveyance_disp=np.zeros((len(t), 3)), conveyance_acc=acc, slack=slack,
-                  mask=1.0 - slack, deviation=z, constraint_residual=np.zeros(len(t)), valid=np.ones(len(t), bool))
+    fields = dict(
+        t=t,
+        length=l,
+        tension_bottom=T,
+        tension_top=T + 11.5 * 9.81 * l[:, None],
+        torque_top=z + 500.0,
+        torque_bottom=z + 450.0,
+        conveyance_disp=np.zeros((len(t), 3)),
+        conveyance_acc=acc,
+        slack=slack,
+        mask=1.0 - slack,
+        deviation=z,
+        constraint_residual=np.zeros(len(t)),
+        valid=np.ones(len(t), bool),
+    )
     return jh.Result(**{f: (jnp.asarray(fields[f]) if f in fields else None) for f in jh.Result._fields})
 
 
@@ -107,16 +120,27 @@ def test_summary_json_and_csv_match_the_metrics(built, tmp_path):
 
 def test_compare_two_cases_side_by_side(tmp_path):
     other = _result(scale=0.2)  # a 5x smaller split
-    rep = report.build_report(CASE, _result(), PARAMS, PROFILE, DEV, name="rough drums",
-                              compare=("fine drums", CASE, other, PARAMS, PROFILE, DEV))
+    rep = report.build_report(
+        CASE,
+        _result(),
+        PARAMS,
+        PROFILE,
+        DEV,
+        name="rough drums",
+        compare=("fine drums", CASE, other, PARAMS, PROFILE, DEV),
+    )
     page = _parse(rep.html)
     assert page.tags.count("img") == len(rep.figures) == 5
     assert rep.html.count("rough drums") >= 4 and rep.html.count("fine drums") >= 4  # words, tables, verdicts
     assert 'colspan="4">rough drums' in rep.html and 'colspan="2">fine drums' in rep.html
     written = {}
     report.write_report(tmp_path, rep, writer=lambda p, text: written.update({p.name: text}))
-    assert sorted(written) == sorted(rep.files) == sorted(report.report_files(compare=True)) == [
-        "index.html", "summary.json", "timeseries.csv", "timeseries_compare.csv"]
+    assert (
+        sorted(written)
+        == sorted(rep.files)
+        == sorted(report.report_files(compare=True))
+        == ["index.html", "summary.json", "timeseries.csv", "timeseries_compare.csv"]
+    )
     s = json.loads(written["summary.json"])
     assert s["compare"]["name"] == "fine drums"
     peaks = [s["compare"]["metrics"]["peak_tension_bottom_N"][0], s["metrics"]["peak_tension_bottom_N"][0]]
@@ -138,9 +162,20 @@ def test_page_renders_headless(built, tmp_path):
     report.write_report(tmp_path, built)
     shot = tmp_path / "shot.png"
     t0 = time.perf_counter()
-    subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", f"--screenshot={shot}",
-                    "--window-size=1200,3000", (tmp_path / "index.html").as_uri()],
-                   check=True, capture_output=True, timeout=120)
+    subprocess.run(
+        [
+            "chromium",
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            f"--screenshot={shot}",
+            "--window-size=1200,3000",
+            (tmp_path / "index.html").as_uri(),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
     import matplotlib.image
 
     img = matplotlib.image.imread(shot)
@@ -158,8 +193,9 @@ def test_report_cli_writes_the_page_and_compares(tmp_path):
     case = tmp_path / "short.toml"
     case.write_text("[solver]\nt_end = 6.0\nn_elements = 3\ndt = 0.002\nrecord_every = 5\n")
     other = tmp_path / "other.toml"
-    other.write_text("[deviation]\nxi = [0.0, 0.0005]\n[solver]\nt_end = 6.0\nn_elements = 3\ndt = 0.002\n"
-                     "record_every = 5\n")
+    other.write_text(
+        "[deviation]\nxi = [0.0, 0.0005]\n[solver]\nt_end = 6.0\nn_elements = 3\ndt = 0.002\nrecord_every = 5\n"
+    )
     out = tmp_path / "rep"
     assert main(["report", "--config", str(case), "--compare", str(other), "--out", str(out), "--quiet"]) == 0
     summary = json.loads((out / "summary.json").read_text())

@@ -1,4 +1,5 @@
 """The paper's claims (docs/model.md, "The paper's claims") checked against the package's own Figures 5-8 runs."""
+
 import json
 
 import numpy as np

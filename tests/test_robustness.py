@@ -1,4 +1,5 @@
 """Bad input, divergence, case files, safe output and determinism (issue: robustness)."""
+
 import json
 import subprocess
 import sys
@@ -53,8 +54,9 @@ API_CASES = [
 ]
 
 
-@pytest.mark.parametrize("ctor,kwargs,field", API_CASES,
-                         ids=[f"{c.__name__}-{f}-{i}" for i, (c, _, f) in enumerate(API_CASES)])
+@pytest.mark.parametrize(
+    "ctor,kwargs,field", API_CASES, ids=[f"{c.__name__}-{f}-{i}" for i, (c, _, f) in enumerate(API_CASES)]
+)
 def test_bad_api_input_names_the_field(ctor, kwargs, field):
     with pytest.raises(ValueError, match=field):
         ctor(**kwargs)
@@ -102,13 +104,14 @@ def test_forced_divergence_is_detected_with_its_time(tmp_path):
         jh.simulate(P, jh.TrapezoidalProfile(), jh.DriveDeviation.paper(xi=1e-3), cfg)
     # Inside jit nothing can raise: the result carries the flag and the time.
     import jax
+
     res = jax.jit(lambda x: jh.simulate(P, jh.TrapezoidalProfile(), jh.DriveDeviation.paper(xi=x), cfg))(1e-3)
     assert int(res.status) == 1 and 0 < float(res.first_bad_time) < 60.0
     ok = jh.simulate(P, jh.TrapezoidalProfile(), jh.DriveDeviation.paper(xi=1e-3), jh.SolverConfig(t_end=1.0))
     assert int(ok.status) == 0 and np.isnan(float(ok.first_bad_time))
     # The CLI exits 3 and writes nothing.
     case = tmp_path / "unstable.toml"
-    case.write_text("[solver]\ndt = 0.02\ngamma = 0.05\nt_end = 60.0\nrecord_every = 1\ninitial = \"zero\"\n")
+    case.write_text('[solver]\ndt = 0.02\ngamma = 0.05\nt_end = 60.0\nrecord_every = 1\ninitial = "zero"\n')
     out = tmp_path / "run.npz"
     assert main(["simulate", "--config", str(case), "--out", str(out), "--quiet"]) == 3
     assert not out.exists()
@@ -157,10 +160,12 @@ def test_crash_mid_write_leaves_no_partial_file(tmp_path, monkeypatch):
 
 @pytest.mark.slow
 def test_bit_identical_run_to_run(tmp_path):
-    code = ("import jaxhoist as jh, numpy as np, sys; r = jh.simulate(jh.HoistParams.paper(), jh.TrapezoidalProfile(), "
-            "jh.DriveDeviation.paper(xi=0.0015), jh.SolverConfig(t_end=14.0)); "
-            "np.save(sys.argv[1], np.concatenate([np.asarray(r.tension_bottom).ravel(), "
-            "np.asarray(r.torque_top).ravel()]))")
+    code = (
+        "import jaxhoist as jh, numpy as np, sys; r = jh.simulate(jh.HoistParams.paper(), jh.TrapezoidalProfile(), "
+        "jh.DriveDeviation.paper(xi=0.0015), jh.SolverConfig(t_end=14.0)); "
+        "np.save(sys.argv[1], np.concatenate([np.asarray(r.tension_bottom).ravel(), "
+        "np.asarray(r.torque_top).ravel()]))"
+    )
     outs = []
     for i in range(2):
         path = tmp_path / f"r{i}.npy"
@@ -169,10 +174,16 @@ def test_bit_identical_run_to_run(tmp_path):
     assert outs[0].tobytes() == outs[1].tobytes()
 
 
-_valid_params = st.fixed_dictionaries({
-    "rho": st.floats(2.0, 30.0), "Qa": st.floats(1e8, 5e8), "Qd": st.floats(1e4, 5e4),  # Qa Qd > Qb Qc
-    "m_c": st.floats(5e3, 4e4), "d": st.floats(0.1, 1.0), "k_c": st.floats(1e4, 2e6),
-})
+_valid_params = st.fixed_dictionaries(
+    {
+        "rho": st.floats(2.0, 30.0),
+        "Qa": st.floats(1e8, 5e8),
+        "Qd": st.floats(1e4, 5e4),  # Qa Qd > Qb Qc
+        "m_c": st.floats(5e3, 4e4),
+        "d": st.floats(0.1, 1.0),
+        "k_c": st.floats(1e4, 2e6),
+    }
+)
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -197,9 +208,10 @@ def test_short_simulation_is_finite_and_constrained(kw, xi, kappa):
     assert float(np.max(np.asarray(r.constraint_residual))) < 1e-12
 
 
-@pytest.mark.parametrize("xi,kappa,field", [(np.nan, 1e-3, "DriveDeviation.xi"),
-                                            (1e-3, -1e-3, "DriveDeviation.kappa_s"),
-                                            (np.inf, 1e-3, "DriveDeviation.xi")])
+@pytest.mark.parametrize(
+    "xi,kappa,field",
+    [(np.nan, 1e-3, "DriveDeviation.xi"), (1e-3, -1e-3, "DriveDeviation.kappa_s"), (np.inf, 1e-3, "DriveDeviation.xi")],
+)
 def test_sweep_validates_deviations_built_under_vmap(xi, kappa, field):
     import time
 
@@ -213,18 +225,22 @@ def test_sweep_validates_deviations_built_under_vmap(xi, kappa, field):
     assert time.perf_counter() - t0 < 1.0  # refused before anything is compiled
 
 
-@pytest.mark.parametrize("ctor,kwargs,field", [
-    (jh.HoistParams.paper, dict(Qa=1.746e8 + 1j), "Qa"),
-    (jh.HoistParams.paper, dict(rho=np.array([11.5, 11.5 + 1j])), "rho"),
-    (jh.DriveDeviation, dict(xi=np.array([0, 1e-3 + 1e-3j])), "xi"),
-    (jh.DriveDeviation, dict(alpha=1j), "alpha"),
-    (jh.TrapezoidalProfile, dict(l0=30 + 0j), "l0"),
-    (jh.SCurveProfile, dict(a_max=1 + 1j), "a_max"),
-    (jh.ConstantLength, dict(duration=10j), "duration"),
-    (jh.TabulatedProfile, dict(t=np.array([0, 1, 2, 3]) + 0j, l=np.array([1.0, 2, 3, 4])), "t"),
-    (jh.EmergencyStop, dict(base=jh.TrapezoidalProfile(), t_trip=1 + 1j, deceleration=2.0), "t_trip"),
-    (jh.EmergencyStop, dict(base=jh.TrapezoidalProfile(), t_trip=1.0, deceleration=2.0, delay=0.1j), "delay"),
-], ids=lambda x: x if isinstance(x, str) else None)
+@pytest.mark.parametrize(
+    "ctor,kwargs,field",
+    [
+        (jh.HoistParams.paper, dict(Qa=1.746e8 + 1j), "Qa"),
+        (jh.HoistParams.paper, dict(rho=np.array([11.5, 11.5 + 1j])), "rho"),
+        (jh.DriveDeviation, dict(xi=np.array([0, 1e-3 + 1e-3j])), "xi"),
+        (jh.DriveDeviation, dict(alpha=1j), "alpha"),
+        (jh.TrapezoidalProfile, dict(l0=30 + 0j), "l0"),
+        (jh.SCurveProfile, dict(a_max=1 + 1j), "a_max"),
+        (jh.ConstantLength, dict(duration=10j), "duration"),
+        (jh.TabulatedProfile, dict(t=np.array([0, 1, 2, 3]) + 0j, l=np.array([1.0, 2, 3, 4])), "t"),
+        (jh.EmergencyStop, dict(base=jh.TrapezoidalProfile(), t_trip=1 + 1j, deceleration=2.0), "t_trip"),
+        (jh.EmergencyStop, dict(base=jh.TrapezoidalProfile(), t_trip=1.0, deceleration=2.0, delay=0.1j), "delay"),
+    ],
+    ids=lambda x: x if isinstance(x, str) else None,
+)
 def test_complex_input_is_refused_naming_the_field(ctor, kwargs, field):
     with pytest.raises(TypeError, match=rf"{field}.*complex") as info:
         ctor(**kwargs)

@@ -1,4 +1,5 @@
 """Design rules on synthetic runs with known bad samples: pass/fail, value, margin and time by hand."""
+
 import json
 import types
 
@@ -29,9 +30,21 @@ def _run(bad=True, slack_at=None, slack_tension=-10.0, acc_spike=None):
     if acc_spike is not None:
         acc[round(acc_spike[0] * 100), 0] = acc_spike[1]
     z = np.zeros((n, 2))
-    fields = dict(t=T, length=30.0 + T, tension_bottom=Tb, tension_top=Tb + 50e3, torque_top=z, torque_bottom=z,
-                  conveyance_disp=np.zeros((n, 3)), conveyance_acc=acc, slack=slack, mask=1.0 - slack,
-                  deviation=z, constraint_residual=np.zeros(n), valid=np.ones(n, bool))
+    fields = dict(
+        t=T,
+        length=30.0 + T,
+        tension_bottom=Tb,
+        tension_top=Tb + 50e3,
+        torque_top=z,
+        torque_bottom=z,
+        conveyance_disp=np.zeros((n, 3)),
+        conveyance_acc=acc,
+        slack=slack,
+        mask=1.0 - slack,
+        deviation=z,
+        constraint_residual=np.zeros(n),
+        valid=np.ones(n, bool),
+    )
     return jh.Result(**{f: (jnp.asarray(fields[f]) if f in fields else None) for f in jh.Result._fields})
 
 

@@ -3,6 +3,7 @@
 MMS errors are nodal errors relative to the largest |u|, |theta| of the solution over a
 0.02 s window (l = 30 m, moving at v0 with a0 = 1 m/s^2 when v0 != 0).
 """
+
 import jax
 import numpy as np
 import pytest

@@ -1,9 +1,9 @@
 """The ``jaxhoist`` command line: ``simulate``, ``reproduce``, ``frequencies``, ``sweep``,
 ``tolerance`` and ``config``.
 
-Modules: :mod:`~jaxhoist.cli.parser` (options), :mod:`~jaxhoist.cli.cases` (a case from the
-options), :mod:`~jaxhoist.cli.single` (one run: simulate, frequencies, config),
-:mod:`~jaxhoist.cli.studies` (reproduce, sweep, tolerance), :mod:`~jaxhoist.cli.app` (the
+Modules: `jaxhoist.cli.parser` (options), `jaxhoist.cli.cases` (a case from the
+options), `jaxhoist.cli.single` (one run: simulate, frequencies, config),
+`jaxhoist.cli.studies` (reproduce, sweep, tolerance), `jaxhoist.cli.app` (the
 entry point and its one-line error handling).
 """
 

@@ -1,4 +1,5 @@
 """``python -m jaxhoist.cli``: the ``jaxhoist`` command."""
+
 import sys
 
 from .app import main

@@ -10,8 +10,8 @@ from __future__ import annotations
 import sys
 
 from .parser import DivergedDesigns, UsageError, build_parser
-from .single import cmd_config, cmd_frequencies, cmd_simulate
 from .reporting import cmd_report
+from .single import cmd_config, cmd_frequencies, cmd_simulate
 from .studies import cmd_reproduce, cmd_sweep, cmd_tolerance
 
 COMMANDS = {
@@ -57,8 +57,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"jaxhoist: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except FloatingPointError as exc:
-        print(f"jaxhoist: {one_line(exc)}" + ("" if isinstance(exc, DivergedDesigns) else "; nothing written"),
-              file=sys.stderr)
+        print(
+            f"jaxhoist: {one_line(exc)}" + ("" if isinstance(exc, DivergedDesigns) else "; nothing written"),
+            file=sys.stderr,
+        )
         return 3
     except (ValueError, TypeError, OSError, OverflowError, MemoryError, RecursionError) as exc:
         print(f"jaxhoist: error: {one_line(exc)}", file=sys.stderr)

@@ -42,7 +42,7 @@ def profile_from_args(profile: dict, args: argparse.Namespace) -> dict:
         args: the parsed options.
 
     Returns:
-        The new ``[profile]`` table (checked and built later by :func:`jaxhoist.casefile.build`).
+        The new ``[profile]`` table (checked and built later by `jaxhoist.casefile.build`).
 
     Raises:
         UsageError: an option that does not apply to the profile, naming it and the profile's kind.
@@ -63,16 +63,20 @@ def profile_from_args(profile: dict, args: argparse.Namespace) -> dict:
     if csv is not None:
         wrong = [o for o in (*travel, "--j-max") if o != "--l0" and _given(args, o) is not None]
         if wrong:
-            raise UsageError(f"{', '.join(wrong)} {'does' if len(wrong) == 1 else 'do'} not apply to --profile-csv "
-                             "(a tabulated profile: the file gives the motion)")
+            raise UsageError(
+                f"{', '.join(wrong)} {'does' if len(wrong) == 1 else 'do'} not apply to --profile-csv "
+                "(a tabulated profile: the file gives the motion)"
+            )
         base = {"kind": "tabulated", "csv": csv}
         if _given(args, "--l0") is not None:
             base["l0"] = args.l0
     else:
         if _given(args, "--j-max") is not None:
             if kind not in POINT_TO_POINT:
-                raise UsageError(f"--j-max switches a trapezoidal profile to an s-curve; it does not apply to the "
-                                 f"case's {kind!r} profile")
+                raise UsageError(
+                    f"--j-max switches a trapezoidal profile to an s-curve; it does not apply to the "
+                    f"case's {kind!r} profile"
+                )
             keep = ("l0", "l_max", "v_max", "a_max", "direction")
             base = {"kind": "s-curve", **{k: base[k] for k in keep if k in base}, "j_max": args.j_max}
             kind = "s-curve"
@@ -80,14 +84,17 @@ def profile_from_args(profile: dict, args: argparse.Namespace) -> dict:
             base["l0"] = args.l0
         elif travel:
             if kind not in POINT_TO_POINT:
-                raise UsageError(f"{', '.join(travel)} apply to a trapezoidal or s-curve profile, not to the case's "
-                                 f"{kind!r} profile")
+                raise UsageError(
+                    f"{', '.join(travel)} apply to a trapezoidal or s-curve profile, not to the case's {kind!r} profile"
+                )
             base.update({f: _given(args, o) for o, f in travel.items()})
     if brake and stop is None:
         missing = [o for o in ("--trip-time", "--brake-deceleration") if _given(args, o) is None]
         if missing:
-            raise UsageError(f"{' and '.join(missing)} needed too: an emergency stop needs a trip time and a braking "
-                             f"deceleration (given: {', '.join(o for o in BRAKE if _given(args, o) is not None)})")
+            raise UsageError(
+                f"{' and '.join(missing)} needed too: an emergency stop needs a trip time and a braking "
+                f"deceleration (given: {', '.join(o for o in BRAKE if _given(args, o) is not None)})"
+            )
         stop = {"kind": "emergency-stop"}
     if stop is None:
         return base
@@ -101,7 +108,7 @@ def base_case(args: argparse.Namespace) -> dict:
         args: the parsed options (``from_run``, ``config`` and the profile options where the command has them).
 
     Returns:
-        The nested case dictionary (see :mod:`jaxhoist.casefile`), not yet checked against the limits.
+        The nested case dictionary (see `jaxhoist.casefile`), not yet checked against the limits.
     """
     case = casefile.paper_case()
     case["solver"]["record_every"] = 10
@@ -120,13 +127,13 @@ def check_dt(dt: float) -> None:
 
 
 def case_from_args(args: argparse.Namespace) -> dict:
-    """``simulate``: :func:`base_case`, then the explicit options (highest).
+    """``simulate``: `base_case`, then the explicit options (highest).
 
     Args:
         args: the parsed ``simulate`` options.
 
     Returns:
-        The complete nested case dictionary (see :mod:`jaxhoist.casefile`).
+        The complete nested case dictionary (see `jaxhoist.casefile`).
     """
     case = base_case(args)
     over: dict[str, dict] = {"deviation": {}, "solver": {}}
@@ -159,7 +166,7 @@ def check_solver_options(case: dict, args: argparse.Namespace) -> None:
 
 
 def build(case: dict) -> tuple:
-    """:func:`jaxhoist.casefile.build` with the limits' messages naming the command-line options.
+    """`jaxhoist.casefile.build` with the limits' messages naming the command-line options.
 
     Args:
         case: the complete case.

@@ -1,4 +1,5 @@
 """The options of every ``jaxhoist`` command (argparse), with one-line usage errors."""
+
 from __future__ import annotations
 
 import argparse
@@ -9,19 +10,45 @@ from .. import limits
 from ..elements import FORMULATIONS
 from ..motion import DIRECTIONS
 
-RESULT_KEYS = ("t", "length", "tension_bottom", "tension_top", "torque_top", "torque_bottom",
-               "conveyance_disp", "conveyance_acc", "slack", "deviation", "mask", "constraint_residual", "valid")
+RESULT_KEYS = (
+    "t",
+    "length",
+    "tension_bottom",
+    "tension_top",
+    "torque_top",
+    "torque_bottom",
+    "conveyance_disp",
+    "conveyance_acc",
+    "slack",
+    "deviation",
+    "mask",
+    "constraint_residual",
+    "valid",
+)
 #: Output formats of ``jaxhoist simulate``.
 FORMATS = ("npz", "csv", "netcdf")
 
 #: Field -> option, so that errors about a field name the option that sets it.
-LABELS = {"n_elements": "--n-elements", "dt": "--dt", "t_end": "--t-end", "record_every": "--record-dt",
-          "l0": "--l0", "l_max": "--l-max", "v_max": "--v-max", "a_max": "--a-max", "j_max": "--j-max",
-          "t_trip": "--trip-time", "deceleration": "--brake-deceleration", "delay": "--brake-delay",
-          "designs": "the grids"}
+LABELS = {
+    "n_elements": "--n-elements",
+    "dt": "--dt",
+    "t_end": "--t-end",
+    "record_every": "--record-dt",
+    "l0": "--l0",
+    "l_max": "--l-max",
+    "v_max": "--v-max",
+    "a_max": "--a-max",
+    "j_max": "--j-max",
+    "t_trip": "--trip-time",
+    "deceleration": "--brake-deceleration",
+    "delay": "--brake-delay",
+    "designs": "the grids",
+}
 
-EXIT_CODES = ("exit codes: 0 success; 2 a usage, input or file error (one line on stderr naming the option, field or "
-              "path; nothing written); 3 a diverged simulation")
+EXIT_CODES = (
+    "exit codes: 0 success; 2 a usage, input or file error (one line on stderr naming the option, field or "
+    "path; nothing written); 3 a diverged simulation"
+)
 
 
 class UsageError(Exception):
@@ -33,7 +60,7 @@ class DivergedDesigns(FloatingPointError):
 
 
 class Parser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` whose errors raise :class:`UsageError` instead of exiting."""
+    """An ``ArgumentParser`` whose errors raise `UsageError` instead of exiting."""
 
     def error(self, message):  # one line, exit code 2, no usage dump
         raise UsageError(message)
@@ -64,8 +91,9 @@ def grid(text: str) -> np.ndarray:
     if n < 1:
         raise argparse.ArgumentTypeError(f"expected start:stop:count (count >= 1 integer) or a number, got {text!r}")
     if n > limits.MAX_DESIGNS:
-        raise argparse.ArgumentTypeError(f"count {n:,} in {text!r} exceeds the limit of {limits.MAX_DESIGNS:,} "
-                                         "designs (jaxhoist.limits)")
+        raise argparse.ArgumentTypeError(
+            f"count {n:,} in {text!r} exceeds the limit of {limits.MAX_DESIGNS:,} designs (jaxhoist.limits)"
+        )
     if not all(np.isfinite(values)):
         raise argparse.ArgumentTypeError(f"start and stop of {text!r} must be finite numbers")
     return np.linspace(values[0], values[-1], n)
@@ -73,32 +101,52 @@ def grid(text: str) -> np.ndarray:
 
 def add_case_options(s: argparse.ArgumentParser, from_run: bool = False) -> None:
     """``--config`` (and ``--from``): the case a command starts from."""
-    s.add_argument("--config", default=None, help="case file (TOML, see 'jaxhoist config --paper'); options given "
-                   "on the command line override it")
+    s.add_argument(
+        "--config",
+        default=None,
+        help="case file (TOML, see 'jaxhoist config --paper'); options given on the command line override it",
+    )
     if from_run:
         s.add_argument("--from", dest="from_run", default=None, help="repeat the run recorded in an output .npz")
 
 
 def add_profile_options(s: argparse.ArgumentParser) -> None:
-    """The motion profile options (see :func:`jaxhoist.cli.cases.profile_from_args`)."""
+    """The motion profile options (see `jaxhoist.cli.cases.profile_from_args`)."""
     g = s.add_argument_group("motion profile (default: the paper's trapezoidal descent, or the case file's)")
-    g.add_argument("--l0", type=float, default=None,
-                   help="shallow rope length [m] (default 30); with --profile-csv: the length at t = 0 of a t,v file")
+    g.add_argument(
+        "--l0",
+        type=float,
+        default=None,
+        help="shallow rope length [m] (default 30); with --profile-csv: the length at t = 0 of a t,v file",
+    )
     g.add_argument("--l-max", type=float, default=None, help="deep rope length [m] (default 1566)")
     g.add_argument("--v-max", type=float, default=None, help="cruise speed [m/s] (default 16)")
     g.add_argument("--a-max", type=float, default=None, help="acceleration [m/s^2] (default 1)")
-    g.add_argument("--direction", choices=DIRECTIONS, default=None,
-                   help="lower (l0 -> l-max, the default) or hoist (l-max -> l0)")
-    g.add_argument("--j-max", type=float, default=None,
-                   help="jerk limit [m/s^3]: switches the trapezoidal profile to the jerk-limited s-curve")
-    g.add_argument("--profile-csv", default=None, metavar="FILE",
-                   help="a logged trip: CSV with the header t,l (time [s], length [m]) or t,v (speed [m/s], "
-                        "with --l0), interpolated by a cubic spline")
-    g.add_argument("--trip-time", type=float, default=None,
-                   help="emergency stop: trip time [s]; with --brake-deceleration it wraps the profile in an "
-                        "emergency stop")
-    g.add_argument("--brake-deceleration", type=float, default=None,
-                   help="emergency stop: braking deceleration [m/s^2], > 0")
+    g.add_argument(
+        "--direction", choices=DIRECTIONS, default=None, help="lower (l0 -> l-max, the default) or hoist (l-max -> l0)"
+    )
+    g.add_argument(
+        "--j-max",
+        type=float,
+        default=None,
+        help="jerk limit [m/s^3]: switches the trapezoidal profile to the jerk-limited s-curve",
+    )
+    g.add_argument(
+        "--profile-csv",
+        default=None,
+        metavar="FILE",
+        help="a logged trip: CSV with the header t,l (time [s], length [m]) or t,v (speed [m/s], "
+        "with --l0), interpolated by a cubic spline",
+    )
+    g.add_argument(
+        "--trip-time",
+        type=float,
+        default=None,
+        help="emergency stop: trip time [s]; with --brake-deceleration it wraps the profile in an emergency stop",
+    )
+    g.add_argument(
+        "--brake-deceleration", type=float, default=None, help="emergency stop: braking deceleration [m/s^2], > 0"
+    )
     g.add_argument("--brake-delay", type=float, default=None, help="emergency stop: brake dead time [s] (default 0)")
 
 
@@ -126,39 +174,73 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--t-end", type=float, default=None, help="simulated time [s] (default: the whole profile)")
     s.add_argument("--record-dt", type=float, default=None, help="recording interval [s] (default 0.01)")
     s.add_argument("--slack", choices=("hard", "smooth", "off"), default=None, help="slack model (default hard)")
-    s.add_argument("--formulation", choices=FORMULATIONS, default=None,
-                   help="element matrices: the paper's Appendix or the consistent weak form (default paper)")
-    s.add_argument("--integrator", choices=("newmark", "generalized_alpha"), default=None,
-                   help="time integrator (default newmark: average acceleration)")
-    s.add_argument("--rho-inf", type=float, default=None,
-                   help="generalized_alpha spectral radius at infinity in [0, 1] (default 1 = no dissipation)")
-    s.add_argument("--record", choices=("point", "mean"), default=None,
-                   help="samples: the state at each recorded step, or the mean over each interval (default point)")
-    s.add_argument("--timing", action="store_true",
-                   help="print where the time per step goes (assembly, KKT solve, step, recording) and the run's "
-                        "compile time and steps/s; --out is then optional")
+    s.add_argument(
+        "--formulation",
+        choices=FORMULATIONS,
+        default=None,
+        help="element matrices: the paper's Appendix or the consistent weak form (default paper)",
+    )
+    s.add_argument(
+        "--integrator",
+        choices=("newmark", "generalized_alpha"),
+        default=None,
+        help="time integrator (default newmark: average acceleration)",
+    )
+    s.add_argument(
+        "--rho-inf",
+        type=float,
+        default=None,
+        help="generalized_alpha spectral radius at infinity in [0, 1] (default 1 = no dissipation)",
+    )
+    s.add_argument(
+        "--record",
+        choices=("point", "mean"),
+        default=None,
+        help="samples: the state at each recorded step, or the mean over each interval (default point)",
+    )
+    s.add_argument(
+        "--timing",
+        action="store_true",
+        help="print where the time per step goes (assembly, KKT solve, step, recording) and the run's "
+        "compile time and steps/s; --out is then optional",
+    )
     add_profile_options(s)
-    s.add_argument("--format", choices=FORMATS, default="npz",
-                   help="npz (every field and the case as meta, default), csv (one row per sample, units in the "
-                        "header) or netcdf (labelled dims time and rope, units and the case as attributes; needs "
-                        "the xarray extra)")
+    s.add_argument(
+        "--format",
+        choices=FORMATS,
+        default="npz",
+        help="npz (every field and the case as meta, default), csv (one row per sample, units in the "
+        "header) or netcdf (labelled dims time and rope, units and the case as attributes; needs "
+        "the xarray extra)",
+    )
     add_output_options(s, "output file (required unless --timing)", required=False)
 
     cf = sub.add_parser("config", help="print a case file template")
-    cf.add_argument("--paper", action="store_true", required=True,
-                    help="the paper's case (Table 1, xi = 0.001), with the other profiles as commented examples")
+    cf.add_argument(
+        "--paper",
+        action="store_true",
+        required=True,
+        help="the paper's case (Table 1, xi = 0.001), with the other profiles as commented examples",
+    )
 
     r = sub.add_parser("reproduce", help="the paper's Figures 4-8, cases.npz and summary.json", epilog=EXIT_CODES)
     r.add_argument("--n-elements", type=int, default=5, help="elements per rope (default 5)")
     r.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1e-3)")
-    r.add_argument("--formulation", choices=FORMULATIONS, default="paper",
-                   help="element matrices: the paper's Appendix or the consistent weak form (default paper)")
+    r.add_argument(
+        "--formulation",
+        choices=FORMULATIONS,
+        default="paper",
+        help="element matrices: the paper's Appendix or the consistent weak form (default paper)",
+    )
     add_output_options(r, "output directory (default figures/)", required=False)
     r.set_defaults(out="figures")
 
-    w = sub.add_parser("sweep", help="batch sweep over drum deviations, metrics per point",
-                       epilog="A diverged design does not stop the sweep: its status is 1 in the output (0: valid) and "
-                              "the command exits 3 after writing. " + EXIT_CODES)
+    w = sub.add_parser(
+        "sweep",
+        help="batch sweep over drum deviations, metrics per point",
+        epilog="A diverged design does not stop the sweep: its status is 1 in the output (0: valid) and "
+        "the command exits 3 after writing. " + EXIT_CODES,
+    )
     add_case_options(w)
     w.add_argument("--xi", type=grid, default=None, help="radius-error grid start:stop:count (rope 2)")
     w.add_argument("--kappa-s", type=grid, default=None, help="out-of-roundness grid start:stop:count")
@@ -184,11 +266,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     f = sub.add_parser("frequencies", help="natural frequencies of the frozen system", epilog=EXIT_CODES)
     add_case_options(f)
-    f.add_argument("--lengths", type=float_list, default=None,
-                   help="rope lengths [m], comma-separated (default 30,500,1566)")
-    f.add_argument("--along", action="store_true",
-                   help="instead: the frequencies along the travel of the profile (any kind; the profile options "
-                        "and --config apply), at --points times; writes t, length, freq_hz and kind")
+    f.add_argument(
+        "--lengths", type=float_list, default=None, help="rope lengths [m], comma-separated (default 30,500,1566)"
+    )
+    f.add_argument(
+        "--along",
+        action="store_true",
+        help="instead: the frequencies along the travel of the profile (any kind; the profile options "
+        "and --config apply), at --points times; writes t, length, freq_hz and kind",
+    )
     f.add_argument("--points", type=int, default=101, help="with --along: times from 0 to the end (default 101)")
     f.add_argument("--n-elements", type=int, default=None, help="elements per rope (default 5)")
     f.add_argument("--count", type=int, default=8, help="lowest frequencies to keep (default 8)")
@@ -215,8 +301,10 @@ def record_every(record_dt: float, dt: float) -> int:
     """
     ratio = record_dt / dt
     if not (record_dt > 0 and dt > 0 and ratio <= limits.MAX_STEPS):  # also catches NaN and inf
-        raise ValueError(f"--record-dt = {record_dt:g} s must be a positive whole multiple of --dt = {dt:g} s, "
-                         f"at most {limits.MAX_STEPS:,} steps")
+        raise ValueError(
+            f"--record-dt = {record_dt:g} s must be a positive whole multiple of --dt = {dt:g} s, "
+            f"at most {limits.MAX_STEPS:,} steps"
+        )
     n = round(ratio)
     if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
         raise ValueError(f"--record-dt = {record_dt:g} s must be a positive whole multiple of --dt = {dt:g} s")

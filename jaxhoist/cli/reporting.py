@@ -18,20 +18,32 @@ def add_report_parser(sub) -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="a one-page HTML report with metrics, rule checks, summary.json and CSV")
     add_case_options(r, from_run=True)
     add_profile_options(r)
-    r.add_argument("--compare", default=None, metavar="CASE.toml",
-                   help="a second case file, simulated and shown side by side (e.g. with and without an equaliser)")
-    r.add_argument("--settle", type=float, default=5.0,
-                   help="settling time [s] excluded from the metrics (default 5; the start-up transient)")
-    r.add_argument("--breaking-force", type=float, default=None,
-                   help="rope breaking force [N] for the safety factor (default: the case's params.breaking_force)")
+    r.add_argument(
+        "--compare",
+        default=None,
+        metavar="CASE.toml",
+        help="a second case file, simulated and shown side by side (e.g. with and without an equaliser)",
+    )
+    r.add_argument(
+        "--settle",
+        type=float,
+        default=5.0,
+        help="settling time [s] excluded from the metrics (default 5; the start-up transient)",
+    )
+    r.add_argument(
+        "--breaking-force",
+        type=float,
+        default=None,
+        help="rope breaking force [N] for the safety factor (default: the case's params.breaking_force)",
+    )
     r.add_argument("--out", required=True, help="output directory (index.html, summary.json, timeseries.csv)")
     r.add_argument("--overwrite", action="store_true", help="replace existing files in the output directory")
     r.add_argument("--quiet", action="store_true", help="no progress line")
     return r
 
 
-def result_from_npz(path) -> object:
-    """The :class:`jaxhoist.Result` stored by ``jaxhoist simulate`` in ``path``.
+def result_from_npz(path):
+    """The `jaxhoist.Result` stored by ``jaxhoist simulate`` in ``path``.
 
     Fields an older output does not store are rebuilt: ``mask`` from ``slack``, ``valid``
     (the file was written, so the run was valid) and ``constraint_residual`` (zeros).
@@ -47,7 +59,8 @@ def result_from_npz(path) -> object:
     arrays.setdefault("mask", 1.0 - arrays["slack"].astype(float))
     arrays.setdefault("valid", np.ones(steps, bool))
     arrays.setdefault("constraint_residual", np.zeros(steps))
-    return jh.Result(**{k: arrays[k] for k in jh.Result._fields if k in arrays})
+    fields: dict = {k: arrays[k] for k in jh.Result._fields if k in arrays}
+    return jh.Result(**fields)
 
 
 def simulated(case: dict, quiet: bool):
@@ -89,12 +102,24 @@ def cmd_report(args) -> None:
         compare = (args.compare, other, r2, p2, prof2, d2)
     checks = rules.rules_from_config(case.get("rules", {})) if case.get("rules") else None
     name = args.config or args.from_run or "paper case (xi = 0.001)"
-    rep = rp.build_report(case, res, params, profile, dev, compare=compare, breaking_force=args.breaking_force,
-                          rules=checks, name=str(name), settle=args.settle)
+    rep = rp.build_report(
+        case,
+        res,
+        params,
+        profile,
+        dev,
+        compare=compare,
+        breaking_force=args.breaking_force,
+        rules=checks,
+        name=str(name),
+        settle=args.settle,
+    )
     make_output_dir(out)
     rp.write_report(out, rep, writer=functools.partial(save_text, overwrite=args.overwrite))
     for c in rep.cases:
         failed = [r.name for r in c.rules if not r.passed]
-        verdict = f"{len(failed)} of {len(c.rules)} checks failed ({', '.join(failed)})" if failed else "all checks passed"
+        verdict = (
+            f"{len(failed)} of {len(c.rules)} checks failed ({', '.join(failed)})" if failed else "all checks passed"
+        )
         print(f"{c.name}: {verdict}")
     print(f"wrote {', '.join(rep.files)} to {out}/")

@@ -17,7 +17,7 @@ from .parser import LABELS, RESULT_KEYS, UsageError
 
 
 def result_arrays(res: Result) -> dict:
-    """The saved fields of a :class:`jaxhoist.Result` as NumPy arrays."""
+    """The saved fields of a `jaxhoist.Result` as NumPy arrays."""
     return {k: np.asarray(getattr(res, k)) for k in RESULT_KEYS}
 
 
@@ -60,7 +60,7 @@ def cmd_simulate(args: argparse.Namespace) -> None:
 
 
 def save_result(path, res, arrays: dict, meta: dict, fmt: str, overwrite: bool) -> None:
-    """Write a run as ``fmt``: "npz" (``arrays`` and ``meta``), "csv" or "netcdf" (via :mod:`jaxhoist.export`)."""
+    """Write a run as ``fmt``: "npz" (``arrays`` and ``meta``), "csv" or "netcdf" (via `jaxhoist.export`)."""
     import functools
 
     from .. import export
@@ -79,7 +79,7 @@ def save_result(path, res, arrays: dict, meta: dict, fmt: str, overwrite: bool) 
 
 
 def print_timing(timing: dict, cfg: SolverConfig) -> None:
-    """Print :func:`jaxhoist.timing.time_step` output as a table."""
+    """Print `jaxhoist.timing.time_step` output as a table."""
     us, frac = timing["us_per_call"], timing["fraction_of_step"]
     print(
         f"timing: n_elements = {cfg.n_elements}, dt = {cfg.dt:g} s, {cfg.integrator}, slack {cfg.slack}; "
@@ -116,7 +116,7 @@ def frequency_case(args: argparse.Namespace) -> tuple:
 
     Raises:
         UsageError: profile options without ``--along``, or ``--along`` with ``--lengths``.
-        ValueError: a bad ``--count`` or a value over a limit of :mod:`jaxhoist.limits`.
+        ValueError: a bad ``--count`` or a value over a limit of `jaxhoist.limits`.
     """
     given = profile_options_given(args)
     if given and not args.along:
@@ -130,8 +130,10 @@ def frequency_case(args: argparse.Namespace) -> tuple:
     params, profile, _, _ = casefile.build(case, check_limits=False)
     modes = 2 * params.n_ropes * (2 * n - 1) + 3
     if not (1 <= args.count <= modes):
-        raise ValueError(f"--count = {args.count} is invalid; it must be an integer in [1, {modes}] "
-                         f"(the modes of {params.n_ropes} ropes of {n} elements)")
+        raise ValueError(
+            f"--count = {args.count} is invalid; it must be an integer in [1, {modes}] "
+            f"(the modes of {params.n_ropes} ropes of {n} elements)"
+        )
     return params, profile, n
 
 
@@ -141,8 +143,13 @@ def cmd_frequencies(args: argparse.Namespace) -> None:
 
     check_outputs({"--out": args.out}, args.overwrite)
     params, profile, n = frequency_case(args)
-    meta = {"params": params.to_dict(), "n_elements": n, "count": args.count, "jaxhoist": jh.__version__,
-            "units": "SI (s, m, Hz)"}
+    meta = {
+        "params": params.to_dict(),
+        "n_elements": n,
+        "count": args.count,
+        "jaxhoist": jh.__version__,
+        "units": "SI (s, m, Hz)",
+    }
     if args.along:
         points = limits.check_count("--points", args.points, limits.MAX_DESIGNS, "points", minimum=2)
         for name, value in limits.profile_lengths(profile.to_dict()):
@@ -150,16 +157,21 @@ def cmd_frequencies(args: argparse.Namespace) -> None:
         duration = limits.simulated_time(profile, jh.SolverConfig())
         if not np.isfinite(duration):
             raise ValueError(f"the profile's duration = {duration:g} s is not finite")
-        limits.check_memory(limits.modal_memory(params.n_ropes, n, points),
-                            f"--along with --points {points} and {params.n_ropes} ropes of {n} elements")
+        limits.check_memory(
+            limits.modal_memory(params.n_ropes, n, points),
+            f"--along with --points {points} and {params.n_ropes} ropes of {n} elements",
+        )
         times = np.linspace(0.0, duration, points)
         track = jh.track_modes(params, profile, times, n, count=args.count)
         meta.update(profile=profile.to_dict(), kinds=list(KINDS))
         arrays = {"t": track.t, "length": track.length, "freq_hz": track.freq_hz, "kind": track.kind}
         save_npz(args.out, arrays, meta, overwrite=args.overwrite)
         for i in sorted({0, points // 4, points // 2, 3 * points // 4, points - 1}):
-            print(f"t = {track.t[i]:8.2f} s, l = {track.length[i]:8.1f} m: "
-                  + " ".join(f"{x:.3f}" for x in track.freq_hz[i]) + " Hz")
+            print(
+                f"t = {track.t[i]:8.2f} s, l = {track.length[i]:8.1f} m: "
+                + " ".join(f"{x:.3f}" for x in track.freq_hz[i])
+                + " Hz"
+            )
         print(f"wrote {args.out}: {points} times from 0 to {duration:g} s")
         return
     lengths = [30.0, 500.0, 1566.0] if args.lengths is None else args.lengths

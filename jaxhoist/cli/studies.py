@@ -172,8 +172,12 @@ def cmd_sweep(args: argparse.Namespace) -> None:
     res = jh.sweep(params, profile, devs, cfg, chunk_size=args.chunk_size, progress=not args.quiet)
     values = {m: np.asarray(getattr(metrics, m)(res)) for m in SWEEP_METRICS}
     status = np.asarray(res.status)
-    arrays = {**{k: np.asarray(v) for k, v in points.items()}, **values, "status": status,
-              "grid_shape": np.asarray(mesh[0].shape)}
+    arrays = {
+        **{k: np.asarray(v) for k, v in points.items()},
+        **values,
+        "status": status,
+        "grid_shape": np.asarray(mesh[0].shape),
+    }
     meta = {
         "grids": {k: v.tolist() for k, v in grids.items()},
         "case": case,
@@ -201,8 +205,9 @@ def cmd_sweep(args: argparse.Namespace) -> None:
         )
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     if status.any():
-        raise DivergedDesigns(f"{int(status.sum())} of {B} designs diverged (status = 1 in {args.out}; the others "
-                              "are valid)")
+        raise DivergedDesigns(
+            f"{int(status.sum())} of {B} designs diverged (status = 1 in {args.out}; the others are valid)"
+        )
 
 
 def cmd_tolerance(args: argparse.Namespace) -> None:
@@ -224,12 +229,22 @@ def cmd_tolerance(args: argparse.Namespace) -> None:
     k = params.n_ropes
     limits.check_run(params, profile, cfg, designs=max(3 * k + 1, args.verify), labels=LABELS)
     samples = limits.simulated_time(profile, cfg) / cfg.dt / cfg.record_every + 1
-    limits.check_memory(int(limits.OUTPUT_COPIES * 8 * 16 * args.samples * samples * k),
-                        f"--samples {args.samples} (superposed 16 x over {int(samples):,} recorded samples)")
+    limits.check_memory(
+        int(limits.OUTPUT_COPIES * 8 * 16 * args.samples * samples * k),
+        f"--samples {args.samples} (superposed 16 x over {int(samples):,} recorded samples)",
+    )
     single = design.max_tolerable_xi(args.limit, kappa_s=0.0, params=params, profile=profile, config=cfg)
-    alloc = design.allocate_tolerances(args.limit, c_xi=args.c_xi, c_kappa=args.c_kappa, samples=args.samples,
-                                       params=params, profile=profile, config=cfg, verify=args.verify,
-                                       progress=not args.quiet)
+    alloc = design.allocate_tolerances(
+        args.limit,
+        c_xi=args.c_xi,
+        c_kappa=args.c_kappa,
+        samples=args.samples,
+        params=params,
+        profile=profile,
+        config=cfg,
+        verify=args.verify,
+        progress=not args.quiet,
+    )
     R = float(params.R)
     out = {
         "limit": args.limit,
@@ -239,11 +254,18 @@ def cmd_tolerance(args: argparse.Namespace) -> None:
             "message": single.message,
         },
         "allocation": {
-            "t_xi": alloc.t_xi, "t_kappa": alloc.t_kappa, "cost": alloc.cost,
-            "radius_tolerance_mm": 1e3 * alloc.t_xi * R, "roundness_tolerance_mm": 1e3 * alloc.t_kappa * R,
-            "p95_design_sample": alloc.p95, "samples": args.samples, "p95_fresh_sample_16x": alloc.fresh_p95,
-            "p95_verification_resimulated": alloc.verify_p95, "verification_drums": args.verify,
-            "superposition_max_abs_error": alloc.verify_max_abs_error, "history": alloc.history,
+            "t_xi": alloc.t_xi,
+            "t_kappa": alloc.t_kappa,
+            "cost": alloc.cost,
+            "radius_tolerance_mm": 1e3 * alloc.t_xi * R,
+            "roundness_tolerance_mm": 1e3 * alloc.t_kappa * R,
+            "p95_design_sample": alloc.p95,
+            "samples": args.samples,
+            "p95_fresh_sample_16x": alloc.fresh_p95,
+            "p95_verification_resimulated": alloc.verify_p95,
+            "verification_drums": args.verify,
+            "superposition_max_abs_error": alloc.verify_max_abs_error,
+            "history": alloc.history,
         },
         "config": cfg.to_dict(),
         "case": case,
