@@ -96,8 +96,8 @@ def scaling(ns, t_end):
     dev = jh.DriveDeviation.paper(xi=1e-3)
     for n in ns:
         cfg = jh.SolverConfig(n_elements=n, t_end=t_end, record_every=10)
-        first, _ = _timed(lambda: jh.simulate(P, PROFILE, dev, cfg))
-        run, _ = _timed(lambda: jh.simulate(P, PROFILE, dev, cfg))
+        first, _ = _timed(lambda: jh.simulate(P, PROFILE, dev, cfg))  # noqa: B023 (called at once)
+        run, _ = _timed(lambda: jh.simulate(P, PROFILE, dev, cfg))  # noqa: B023 (called at once)
         rows.append({"n": n, "us_per_step": 1e6 * run / (t_end / 1e-3), "compile_s": first - run})
     base = rows[0]["us_per_step"]
     for r in rows:
@@ -112,7 +112,7 @@ def batch(sizes, t_end):
         devs = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(jnp.linspace(0.0, 1.5e-3, B))
         chunk = min(B, 32)  # one 64-design vmapped call stalled in XLA's CPU runtime here
         jh.sweep(P, PROFILE, devs, cfg, chunk_size=chunk)
-        run, _ = _timed(lambda: jh.sweep(P, PROFILE, devs, cfg, chunk_size=chunk).tension_bottom)
+        run, _ = _timed(lambda: jh.sweep(P, PROFILE, devs, cfg, chunk_size=chunk).tension_bottom)  # noqa: B023
         rows.append({"B": B, "s_per_design": run / B})
     for r in rows:
         r["ratio_to_B1"] = r["s_per_design"] / rows[0]["s_per_design"]
@@ -174,7 +174,7 @@ def accuracy(t_end, quick):
             base = jh.SolverConfig(dt=dt, t_end=t_end, slack="off", integrator=integrator, rho_inf=rho)
             point, mean = base.replace(record_every=1), base.replace(record_every=bins, record="mean")
             jh.simulate(P, PROFILE, dev, point)
-            run = min(_timed(lambda: jh.simulate(P, PROFILE, dev, point))[0] for _ in range(3))
+            run = min(_timed(lambda: jh.simulate(P, PROFILE, dev, point))[0] for _ in range(3))  # noqa: B023
             T = np.asarray(jh.simulate(P, PROFILE, dev, point).tension_bottom)
             Tm = np.asarray(jh.simulate(P, PROFILE, dev, mean).tension_bottom)[1:]
             ref = T_ref[::stride]

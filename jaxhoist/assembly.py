@@ -7,6 +7,7 @@ second; the last three DOFs are the conveyance's u_c [m], theta_c [rad], phi_c [
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -216,19 +217,29 @@ def _monomial(name, l, v, a):
 def integral_basis(n: int) -> dict:
     """Per-element integrals for each (name, monomial): ``{(name, mono): (n, 3, 3) or (n, 3)}``.
 
-    Computed once by the same Gauss quadrature as :func:`jaxhoist.elements.all_integrals`. The
-    point values A10-A13 are kept for the last element only (delta_j of the Appendix).
+    Computed once per n (cached) by the same Gauss quadrature as
+    :func:`jaxhoist.elements.all_integrals`, as concrete NumPy arrays: constants of any program
+    that uses them (traced inside ``jit`` they cost ~3.7k equations and XLA's constant folding
+    in every compilation). The point values A10-A13 are kept for the last element only
+    (delta_j of the Appendix).
     """
-    last = (jnp.arange(n) == n - 1).astype(jnp.float64)
+    return dict(_integral_basis(n))
+
+
+@functools.lru_cache(maxsize=16)
+def _integral_basis(n: int) -> dict:
+    last = (np.arange(n) == n - 1).astype(np.float64)
     out = {}
-    for mono, (l, v, a) in _PROBES.items():
-        A = all_integrals(l, v, a, n)
-        for name, monos in _MONOMIALS.items():
-            if mono in monos:
-                vals = getattr(A, name)
-                if name in ("A10", "A11", "A12", "A13"):
-                    vals = vals * last.reshape((-1,) + (1,) * (vals.ndim - 1))
-                out[(name, mono)] = vals
+    with jax.ensure_compile_time_eval():  # concrete even when called inside a trace
+        for mono, (l, v, a) in _PROBES.items():
+            A = all_integrals(l, v, a, n)
+            for name, monos in _MONOMIALS.items():
+                if mono in monos:
+                    vals = np.asarray(getattr(A, name))
+                    if name in ("A10", "A11", "A12", "A13"):
+                        vals = vals * last.reshape((-1,) + (1,) * (vals.ndim - 1))
+                    vals.setflags(write=False)
+                    out[(name, mono)] = vals
     return out
 
 

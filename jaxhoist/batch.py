@@ -11,10 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import deviation as deviation_module
+from . import limits
 from . import params as params_module
 from .deviation import DriveDeviation
 from .driver import check_inputs, n_records, run_impl
-from .params import ROPE_FIELDS, SCALAR_FIELDS, HoistParams
+from .params import OPTIONAL_FIELDS, ROPE_FIELDS, SCALAR_FIELDS, HoistParams
 from .progress import Progress
 from .result import Result
 from .solver import SolverConfig
@@ -34,10 +35,12 @@ def batch_axes(params: HoistParams, deviations: DriveDeviation):
         ValueError: For a leaf of the wrong rank, disagreeing batch sizes, or no batched leaf.
     """
     sizes: dict[str, int] = {}
-    p_axes = {}
-    for name in ROPE_FIELDS + SCALAR_FIELDS:
+    p_axes: dict[str, int | None] = {}
+    # Optional per-rope fields (breaking_force), when given, batch like the rope fields.
+    present = [n for n in OPTIONAL_FIELDS if getattr(params, n) is not None]
+    for name in ROPE_FIELDS + SCALAR_FIELDS + tuple(present):
         x = getattr(params, name)
-        expected = 1 if name in ROPE_FIELDS else 0
+        expected = 0 if name in SCALAR_FIELDS else 1
         if x.ndim == expected + 1:
             p_axes[name] = 0
             sizes[f"HoistParams.{name}"] = x.shape[0]
@@ -48,7 +51,7 @@ def batch_axes(params: HoistParams, deviations: DriveDeviation):
                 f"HoistParams.{name} has shape {x.shape}; expected {'(k,)' if expected else '()'} "
                 "or with one leading batch axis"
             )
-    d_axes = {}
+    d_axes: dict[str, int | None] = {}
     for name in deviation_module.FIELDS:
         x = getattr(deviations, name)
         d_axes[name] = 0 if x.ndim == 2 else None
@@ -135,6 +138,7 @@ def sweep(
     params_module.check_values(params)
     deviation_module.check_values(deviations)
     check_inputs(take(params, p_axes, 0), profile, take(deviations, d_axes, 0), config)
+    limits.check_run(take(params, p_axes, 0), profile, config, designs=B, chunk=chunk_size)
     n_rec = n_records(profile, config)
     if not (isinstance(chunk_size, int) and not isinstance(chunk_size, bool) and chunk_size >= 1):
         raise ValueError(f"chunk_size = {chunk_size!r} must be an integer >= 1")
@@ -164,7 +168,8 @@ def sweep(
         for first in range(0, B, chunk):
             idx = np.minimum(np.arange(first, first + chunk), B - 1)  # pad the last chunk with the last design
             out = fn(shard(take(params, p_axes, idx), p_axes), profile, shard(take(deviations, d_axes, idx), d_axes))
-            parts.append(jax.tree_util.tree_map(lambda x, n=min(chunk, B - first): np.asarray(x)[:n], out))
+            keep = min(chunk, B - first)
+            parts.append(jax.tree_util.tree_map(lambda x, keep=keep: np.asarray(x)[:keep], out))
             bar.update(min(first + chunk, B), f"{min(first + chunk, B)}/{B} designs")
     res = jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.concatenate(xs, axis=0)), *parts)
     bad = np.where(np.asarray(res.status) != 0)[0]

@@ -100,7 +100,7 @@ def max_tolerable_xi(
             "the out-of-roundness alone violates the limit; allocate tolerances jointly "
             "(jaxhoist.design.allocate_tolerances)",
         )
-    lo, hi, f_hi = 0.0, None, None
+    lo, hi = 0.0, None
     xi, fx, sx = 0.0, f0, s0
     for it in range(1, max_iter + 1):
         step_ok = sx > 0

@@ -24,9 +24,7 @@ MIN_PHASE = 1e-6
 
 #: Most steps whose plans (:func:`jaxhoist.stepping.plan`) are computed together: a record's
 #: ``record_every`` steps, or the largest divisor of it not above this (bounded memory).
-import os as _os
-
-PLAN_GROUP_MAX = int(_os.environ.get("JH_GROUP", "50"))
+PLAN_GROUP_MAX = 50
 
 
 def plan_group(every: int) -> int:
@@ -206,6 +204,9 @@ def check_inputs(params, profile, dev, cfg) -> None:
         raise TypeError(f"profile must be a motion profile (jaxhoist.motion), got {type(profile).__name__}")
     dev.for_ropes(params.n_ropes)  # shape errors now, not inside the trace
     check_jumps(profile)
+    from .limits import check_run  # limits imports this module's constants
+
+    check_run(params, profile, cfg)
 
 
 def simulate(

@@ -171,6 +171,7 @@ def _rope_solve(fac: KKTFactor, b):
     if fac.inverse is not None:
         # One small GEMV per rope; a GEMM across designs under vmap (the factor is shared).
         return jnp.einsum("kij,kj->ki", fac.inverse, b.reshape(k, 4 * n)).reshape(k, n, 4)
+    assert fac.rope is not None  # a factor holds either the inverse or the cyclic reduction
     x = cyclic_solve(fac.rope, jnp.moveaxis(b, 0, -1)[:, :, None])  # (n, 4, 1, k)
     return jnp.moveaxis(x[:, :, 0], -1, 0)
 

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from . import constraints as cons
-from .assembly import System, Layout, assemble, integral_basis, load_matrix
+from .assembly import Layout, System, assemble, integral_basis, load_matrix
 from .contact import new_mask, smooth_contact_system, smooth_step
 from .kkt import DENSE_ROPE_MAX, KKTFactor, factor, project, solve_kkt
 from .newmark import (
@@ -234,8 +234,9 @@ def substep(
             # constraints with the mass metric (momentum-conserving).
             w1 = cons.row_weights(mask)
             # Positions and velocities in one (vmapped) solve: one copy of it in the program.
-            new = jax.vmap(lambda x, target: project(mass, G, w1, x, target)[0])(jnp.stack([Q1, V1]),
-                                                                              jnp.stack([fr_r.b, fr_r.db]))
+            new = jax.vmap(lambda x, target: project(mass, G, w1, x, target)[0])(
+                jnp.stack([Q1, V1]), jnp.stack([fr_r.b, fr_r.db])
+            )
             Qr, Vr = jnp.where(reattach, new[0], Q1), jnp.where(reattach, new[1], V1)
         A_r, lam_r = restart_accelerations(params, cfg, ctx, fr_r, Qr, Vr, mask, dt, mass)
         # A restart resets the algorithmic acceleration too.

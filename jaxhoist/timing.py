@@ -108,9 +108,14 @@ def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: in
     t0 = time.perf_counter()
     compiled = run.lower(params, profile, deviation, cfg, n_rec).compile()
     compile_s = time.perf_counter() - t0
-    res = []
-    run_s = _best_time(lambda: res.append(compiled(params, profile, deviation)) or res[-1], 3, budget=2.0)
-    res = res[-1]
+    runs: list = []
+
+    def timed_run():
+        runs.append(compiled(params, profile, deviation))
+        return runs[-1]
+
+    run_s = _best_time(timed_run, 3, budget=2.0)
+    res = runs[-1]
     out = {
         "us_per_call": us,
         "fraction_of_step": {k: v / us["step"] for k, v in us.items()},
