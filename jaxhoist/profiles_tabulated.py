@@ -225,7 +225,7 @@ class TabulatedProfile:
         moments = _tied_moments(self.t, self.l, self.moments)
         length, vel, acc = spline_eval(self.t, self.l, moments, jnp.clip(t, self.t[0], t_end))
         ta = t + side * SIDE_EPS
-        vel = jnp.where((t >= self.t[0]) & (t < t_end), vel, 0.0)
+        vel = jnp.where((ta >= self.t[0]) & (ta < t_end), vel, 0.0)  # one-sided at the ends too
         acc = jnp.where((ta >= self.t[0]) & (ta < t_end), acc, 0.0)
         return length, vel, acc
 

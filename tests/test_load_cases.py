@@ -184,7 +184,11 @@ def test_tabulated_log_of_the_descent_reproduces_its_response():
     n = len(res.t)
     np.testing.assert_array_equal(res.t, ref.t[:n])
     np.testing.assert_allclose(res.length, ref.length[:n], rtol=0, atol=1e-9)
-    # Pointwise the same response (measured 0.03 N at most, against tensions of 20-160 kN).
+    # Pointwise the same response, to round-off before the last sample (measured 1e-7 N, against tensions of
+    # 20-160 kN). The step onto the end of the log runs with v = 0: kinematics(t_end, side=-1) gives the left
+    # limit of a(t) but the held v = 0, which costs 0.33 N at t = 15 s.
+    inner = res.t < LOG_TIMES[-1]
+    np.testing.assert_allclose(res.tension_bottom[inner], ref.tension_bottom[:n][inner], rtol=0, atol=1e-5)
     np.testing.assert_allclose(res.tension_bottom, ref.tension_bottom[:n], rtol=0, atol=1.0)
     np.testing.assert_allclose(res.conveyance_disp, ref.conveyance_disp[:n], rtol=0, atol=1e-9)
     # The criterion: 1 s means within 200 N.

@@ -9,22 +9,10 @@ import numpy as np
 from .. import limits
 from ..elements import FORMULATIONS
 from ..motion import DIRECTIONS
+from ..result import Result
 
-RESULT_KEYS = (
-    "t",
-    "length",
-    "tension_bottom",
-    "tension_top",
-    "torque_top",
-    "torque_bottom",
-    "conveyance_disp",
-    "conveyance_acc",
-    "slack",
-    "deviation",
-    "mask",
-    "constraint_residual",
-    "valid",
-)
+#: The fields of a run written by ``jaxhoist simulate`` (every `jaxhoist.Result` field).
+RESULT_KEYS = Result._fields
 #: Output formats of ``jaxhoist simulate``.
 FORMATS = ("npz", "csv", "netcdf")
 

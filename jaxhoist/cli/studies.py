@@ -260,6 +260,9 @@ def cmd_tolerance(args: argparse.Namespace) -> None:
             "radius_tolerance_mm": 1e3 * alloc.t_xi * R,
             "roundness_tolerance_mm": 1e3 * alloc.t_kappa * R,
             "p95_design_sample": alloc.p95,
+            "p95_upper_confidence_bound": alloc.p95_bound,
+            "confidence": alloc.confidence,
+            "diameter_tolerance_mm": 2e3 * alloc.t_xi * R,
             "samples": args.samples,
             "p95_fresh_sample_16x": alloc.fresh_p95,
             "p95_verification_resimulated": alloc.verify_p95,
@@ -280,7 +283,8 @@ def cmd_tolerance(args: argparse.Namespace) -> None:
     print(
         f"joint tolerances for P95 imbalance <= {100 * args.limit:.1f} %: radius +-{1e3 * alloc.t_xi * R:.3f} mm "
         f"(xi {alloc.t_xi:.3g}), out-of-roundness {1e3 * alloc.t_kappa * R:.3f} mm (kappa_s {alloc.t_kappa:.3g}); "
-        f"P95 design {100 * alloc.p95:.2f} %, fresh 16x sample {100 * alloc.fresh_p95:.2f} %, "
+        f"P95 design {100 * alloc.p95:.2f} % (95 % upper bound {100 * (alloc.p95_bound or alloc.p95):.2f} %), "
+        f"fresh 16x sample {100 * alloc.fresh_p95:.2f} %, "
         f"re-simulated {100 * (alloc.verify_p95 or float('nan')):.2f} % ({args.verify} drums)"
     )
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
