@@ -21,7 +21,7 @@ import optax
 
 from . import metrics
 from .batch import sweep
-from .deviation import DriveDeviation, radius_error_vector
+from .deviation import DriveDeviation
 from .driver import simulate
 from .motion import TrapezoidalProfile
 from .params import HoistParams
@@ -49,10 +49,12 @@ class XiTolerance(NamedTuple):
 
 def radius_error_deviation(xi, kappa_s, k: int) -> DriveDeviation:
     """The paper's drum deviation with radius error ``xi`` on the radius-error rope, round drums
-    of out-of-roundness ``kappa_s`` with lobes n_i = i and alpha = 0."""
-    return DriveDeviation(
-        kappa_s=kappa_s, lobes=jnp.arange(1, k + 1, dtype=jnp.float64), alpha=0.0, xi=radius_error_vector(xi, k)
-    )
+    of out-of-roundness ``kappa_s`` with lobes n_i = i and alpha = 0.
+
+    Every field has the per-rope shape ``(k,)`` (as `DriveDeviation.paper`), so that
+    ``jax.vmap`` over ``xi`` gives ``(B, k)`` batches that `jaxhoist.sweep` reads as batched.
+    """
+    return DriveDeviation.paper(xi=xi, kappa_s=kappa_s, n_ropes=k)
 
 
 def max_tolerable_xi(

@@ -95,5 +95,5 @@ def test_matrices_vmapped_over_ropes_and_elements():
     # The elastic part Qa A4 scales with the rope's Qa: at v = a = 0 with Qb = Qc = 0.
     p0 = p.replace(Qb=0.0, Qc=0.0)
     el0 = rope_element_matrices(p0, 400.0, 0.0, 0.0, 6)
-    ratio = el0.k[:, 2, 0, 0] / el0.k[0, 2, 0, 0]
+    ratio = el0.stiffness[:, 2, 0, 0] / el0.stiffness[0, 2, 0, 0]
     np.testing.assert_allclose(ratio, np.asarray(p.Qa) / 1.7e8, rtol=1e-12)
