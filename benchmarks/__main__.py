@@ -22,6 +22,8 @@ import numpy as np
 
 import jaxhoist as jh
 
+from .throughput import throughput
+
 HERE = Path(__file__).parent
 P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
 
@@ -284,12 +286,21 @@ def _markdown(res):
         "process, with a timeout). Ratios first, absolute times as context.",
         "",
     ]
+    dates = res.get("dates", {})
+    if len(set(dates.values())) > 1:
+        L += [
+            "Sections measured on other days (`--only` reruns): "
+            + ", ".join(f"{k} {v}" for k, v in sorted(dates.items()) if v != m["date"])
+            + ".",
+            "",
+        ]
     for name, render in (
         ("peers", _md_peers),
         ("single_descent", _md_single),
         ("accuracy", _md_accuracy),
         ("scaling", _md_scaling),
         ("batch", _md_batch),
+        ("throughput", _md_throughput),
         ("gradient", _md_gradient),
     ):
         sec = res.get(name)
@@ -390,6 +401,12 @@ def _md_batch(res, rows):
     return L + [f"| {r['B']} | {r['ratio_to_B1']:.2f} | {r['s_per_design']:.3f} |" for r in rows]
 
 
+def _md_throughput(res, t):
+    from .throughput import markdown
+
+    return markdown(t)
+
+
 def _md_gradient(res, g):
     return [
         f"## Gradient of the smooth imbalance ({g['t_end']}, checkpointed scan)",
@@ -417,6 +434,25 @@ def _md_targets(res):
     if _ok(res, "batch"):
         rows = res["batch"]
         L += [f"| batch of {rows[-1]['B']}: time per descent / single | <= 1/5 | {rows[-1]['ratio_to_B1']:.2f} |"]
+    if _ok(res, "throughput"):
+        t = res["throughput"]
+        rows = {(r["kind"], r["B"]): r for r in t["rows"]}
+        single = rows[("single", 1)]["us_per_design_step"]
+        for (kind, B), goal in ((("deviation sweep", 256), 1.0), (("parameter sweep", 64), 4.0), (("single", 1), 5.0)):
+            if (kind, B) in rows:
+                r = rows[(kind, B)]
+                L += [
+                    f"| {kind}{'' if kind == 'single' else f', B = {B}'} | <= {goal:g} us per design-step | "
+                    f"{r['us_per_design_step']:.2f} us ({r['numpy_over_this']:.0f}x NumPy, "
+                    f"{single / r['us_per_design_step']:.1f}x single) |"
+                ]
+        L += [
+            f"| slack-heavy / tight sweep | <= 2x | {t['slack']['ratio']:.2f}x |",
+            f"| compile time per configuration | <= 10 s | {min(r['compile_s'] for r in t['rows']):.0f} to "
+            f"{max(r['compile_s'] for r in t['rows']):.0f} s |",
+        ]
+        if "tolerance_cli" in t:
+            L += [f"| `jaxhoist tolerance --samples 64` end to end | <= 30 s | {t['tolerance_cli']['wall_s']:.0f} s |"]
     if _ok(res, "gradient"):
         g = res["gradient"]
         L += [
@@ -432,6 +468,7 @@ def _sections(q):
         ("accuracy", lambda: accuracy(0.2 if q else 1.0, q)),
         ("scaling", lambda: scaling((5, 10) if q else (5, 10, 20, 40, 80), 0.5 if q else 2.0)),
         ("batch", lambda: batch((1, 8) if q else (1, 8, 32, 96), 0.5 if q else 2.0)),
+        ("throughput", lambda: throughput(q)),
         ("gradient", lambda: gradient(2.0 if q else None)),
     ]
     return dict(steps)
@@ -441,6 +478,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m benchmarks")
     ap.add_argument("--quick", action="store_true", help="short horizons, no Radau peer (a smoke run)")
     ap.add_argument("--section", default=None, help=argparse.SUPPRESS)  # internal: run one section
+    ap.add_argument(
+        "--only",
+        default=None,
+        help="comma-separated sections to run (others keep their results from the last results.json, "
+        "each with its date); default: all",
+    )
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds allowed per section (default 600)")
     args = ap.parse_args(argv)
     q = args.quick
@@ -457,6 +500,20 @@ def main(argv=None):
         }
     }
     names = [n for n in _sections(q) if not (q and n == "single_descent")]
+    out_json = HERE / ("results_quick.json" if q else "results.json")
+    if args.only:
+        wanted = [n.strip() for n in args.only.split(",")]
+        unknown = sorted(set(wanted) - set(names))
+        if unknown:
+            ap.error(f"--only: unknown section(s) {', '.join(unknown)}; choose from {', '.join(names)}")
+        names = wanted
+        if out_json.exists():  # keep the other sections of the last run, each with its date
+            old = json.loads(out_json.read_text())
+            for key, value in old.items():
+                if key != "meta" and key not in names:
+                    res[key] = value
+                    if isinstance(value, (dict, list)):
+                        res.setdefault("dates", {})[key] = old.get("dates", {}).get(key, old["meta"]["date"])
     for name in names:
         # Each section in a fresh process: isolates compile caches and, with a timeout, the
         # occasional stall of XLA's CPU runtime seen in long multi-compile sessions here.
@@ -480,7 +537,9 @@ def main(argv=None):
             "us_per_step": float("nan"),
             "compile_s": float("nan"),
         }
-    (HERE / ("results_quick.json" if q else "results.json")).write_text(json.dumps(res, indent=2))
+    for name in names:
+        res.setdefault("dates", {})[name] = res["meta"]["date"]
+    out_json.write_text(json.dumps(res, indent=2))
     (HERE / ("RESULTS_quick.md" if q else "RESULTS.md")).write_text(_markdown(res))
     print(_markdown(res))
 

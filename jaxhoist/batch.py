@@ -14,7 +14,7 @@ from . import deviation as deviation_module
 from . import limits
 from . import params as params_module
 from .deviation import DriveDeviation
-from .driver import check_inputs, n_records, run_impl
+from .driver import check_inputs, n_records, run_impl, split_needed
 from .params import OPTIONAL_FIELDS, ROPE_FIELDS, SCALAR_FIELDS, HoistParams
 from .progress import Progress
 from .result import Result
@@ -83,7 +83,7 @@ def take(tree, axes, idx):
 
 
 @functools.lru_cache(maxsize=32)
-def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices):
+def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, split=True):
     """One compiled, vmapped simulation per (config, length, batch layout, devices): reused
     across chunks and across calls (no re-tracing)."""
     p_axes = jax.tree_util.tree_unflatten(p_tree, p_leaves)
@@ -92,7 +92,7 @@ def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices):
     # unbatched parameters every design has the same matrices: factor them once, for all.
     shared = all(a is None for a in p_leaves)
     fn = jax.vmap(
-        lambda p, prof, d: run_impl(p, prof, d, config, n_rec, batch_axis=AXIS, shared=shared),
+        lambda p, prof, d: run_impl(p, prof, d, config, n_rec, batch_axis=AXIS, shared=shared, split=split),
         in_axes=(p_axes, None, d_axes),
         axis_name=AXIS,
     )
@@ -148,7 +148,8 @@ def sweep(
     is_none = lambda x: x is None
     pl, pt = jax.tree_util.tree_flatten(p_axes, is_leaf=is_none)
     dl, dtree = jax.tree_util.tree_flatten(d_axes, is_leaf=is_none)
-    fn = compiled_batch(config, n_rec, pt, tuple(pl), dtree, tuple(dl), tuple(devices) if devices else None)
+    split = split_needed(profile, config)
+    fn = compiled_batch(config, n_rec, pt, tuple(pl), dtree, tuple(dl), tuple(devices) if devices else None, split)
     if devices:
         mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
         batched = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))

@@ -15,7 +15,7 @@ from .progress import Progress
 from .recording import accumulate, interval_start, reduce_interval
 from .result import Result, guard_gradients, raise_if_diverged
 from .solver import SolverConfig
-from .stepping import initial_state, plans, prepare, sample, step
+from .stepping import initial_state, plans, prepare, sample, step, steps_split
 
 #: Jumps of a(t) closer together than this [s] (but not coincident) form a phase too short
 #: to resolve: the one-sided limits of a(t) are taken 1e-9 s from each jump.
@@ -53,7 +53,16 @@ start = jax.jit(start_impl, static_argnames=("cfg",))
 
 
 def advance_impl(
-    params, profile, dev, cfg: SolverConfig, state, n_records: int, first=0, batch_axis=None, shared: bool = False
+    params,
+    profile,
+    dev,
+    cfg: SolverConfig,
+    state,
+    n_records: int,
+    first=0,
+    batch_axis=None,
+    shared: bool = False,
+    split: bool = True,
 ):
     """Advance ``n_records`` recording intervals from record index ``first``.
 
@@ -64,12 +73,14 @@ def advance_impl(
     the steps in between. The step index is scanned over (not carried), so time stays
     unbatched under ``vmap``. ``batch_axis``: the vmap axis name when this is one design of a
     batch (see :func:`jaxhoist.stepping.any_design`); ``shared``: the designs of that batch
-    share the parameters (see :class:`jaxhoist.stepping.Context`).
+    share the parameters (see :class:`jaxhoist.stepping.Context`); ``split``: some step may
+    contain a jump of a(t) (:func:`jaxhoist.stepping.steps_split`; False leaves the split
+    branch out of the program).
 
     Returns:
         ``(final state, records)`` with records ``(n_records, ...)``.
     """
-    ctx, dev = prepare(params, profile, dev, cfg, batch_axis, shared)
+    ctx, dev = prepare(params, profile, dev, cfg, batch_axis, shared, split)
     every = cfg.record_every
     group = plan_group(every)
 
@@ -127,7 +138,7 @@ def advance_impl(
     return state, jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0), *parts)
 
 
-advance = jax.jit(advance_impl, static_argnames=("cfg", "n_records"))
+advance = jax.jit(advance_impl, static_argnames=("cfg", "n_records", "split"))
 
 
 def prepend(rec0, recs):
@@ -135,18 +146,35 @@ def prepend(rec0, recs):
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b], axis=0), rec0, recs)
 
 
-def run_impl(params, profile, dev, cfg: SolverConfig, n_records: int, batch_axis=None, shared: bool = False) -> Result:
+def run_impl(
+    params,
+    profile,
+    dev,
+    cfg: SolverConfig,
+    n_records: int,
+    batch_axis=None,
+    shared: bool = False,
+    split: bool = True,
+) -> Result:
     """The whole run (not jitted): initial record and ``n_records`` intervals.
 
-    ``batch_axis``, ``shared``: see :func:`advance_impl`. Derivatives of the outputs are NaN
+    ``batch_axis``, ``shared``, ``split``: see :func:`advance_impl`. Derivatives of the outputs are NaN
     when the run is invalid (:func:`guard_gradients`).
     """
     state, rec0 = start_impl(params, profile, dev, cfg)
-    _, recs = advance_impl(params, profile, dev, cfg, state, n_records, 0, batch_axis, shared)
+    _, recs = advance_impl(params, profile, dev, cfg, state, n_records, 0, batch_axis, shared, split)
     return guard_gradients(prepend(rec0, recs))
 
 
-run = jax.jit(run_impl, static_argnames=("cfg", "n_records"))
+run = jax.jit(run_impl, static_argnames=("cfg", "n_records", "split"))
+
+
+def split_needed(profile, cfg: SolverConfig) -> bool:
+    """:func:`jaxhoist.stepping.steps_split` over the run's steps (True when the length of the
+    run is not known here)."""
+    if cfg.t_end is None and not is_concrete(profile):
+        return True
+    return steps_split(profile, cfg.dt, simulated_time(profile, cfg))
 
 
 def simulated_time(profile, cfg: SolverConfig) -> float:
@@ -243,7 +271,7 @@ def simulate(
     if progress and concrete:
         res = run_chunked(params, profile, deviation, config, n_rec)
     else:
-        res = run(params, profile, deviation, config, n_rec)
+        res = run(params, profile, deviation, config, n_rec, split=split_needed(profile, config))
     if concrete:
         raise_if_diverged(res)
     return res
@@ -254,10 +282,11 @@ def run_chunked(params, profile, dev, cfg: SolverConfig, n_rec: int, chunks: int
     size = max(1, math.ceil(n_rec / chunks))
     state, rec0 = start(params, profile, dev, cfg)
     parts, done = [], 0
+    split = split_needed(profile, cfg)
     with Progress("simulating", n_rec) as bar:
         while done < n_rec:
             m = min(size, n_rec - done)
-            state, recs = advance(params, profile, dev, cfg, state, m, done)
+            state, recs = advance(params, profile, dev, cfg, state, m, done, split=split)
             jax.block_until_ready(recs)
             parts.append(recs)
             done += m

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .deviation import DriveDeviation
-from .driver import advance_impl, n_records, start_impl
+from .driver import advance_impl, n_records, split_needed, start_impl
 from .metrics import SETTLE
 from .modal import ModeTrack, resonances, track_modes
 from .motion import TrapezoidalProfile
@@ -30,15 +30,19 @@ PAPER_XI = (0.0005, 0.001, 0.0015)
 
 
 @functools.cache
-def batched_calls(cfg: SolverConfig, n: int):
+def batched_calls(cfg: SolverConfig, n: int, split: bool = True):
     """Compiled start and n-record advance over a leading deviation (case) axis.
+
+    ``split``: see :func:`jaxhoist.driver.advance_impl`.
 
     The cases are mapped sequentially with ``lax.map`` inside one compiled call (one design
     at a time, so the rare branches stay branches and the numbers equal single runs).
     """
     start = jax.jit(lambda p, pr, d: jax.lax.map(lambda di: start_impl(p, pr, di, cfg), d))
     advance = jax.jit(
-        lambda p, pr, d, s, first: jax.lax.map(lambda a: advance_impl(p, pr, a[0], cfg, a[1], n, first), (d, s))
+        lambda p, pr, d, s, first: jax.lax.map(
+            lambda a: advance_impl(p, pr, a[0], cfg, a[1], n, first, split=split), (d, s)
+        )
     )
     return start, advance
 
@@ -56,13 +60,14 @@ def simulate_cases(params, profile, deviations, cfg: SolverConfig, progress: boo
     """
     n_rec = n_records(profile, cfg)
     size = max(1, math.ceil(n_rec / chunks))
-    state, rec0 = batched_calls(cfg, size)[0](params, profile, deviations)
+    split = split_needed(profile, cfg)
+    state, rec0 = batched_calls(cfg, size, split)[0](params, profile, deviations)
     n_cases = len(jax.tree_util.tree_leaves(deviations)[0])
     parts, done = [], 0
     with Progress(f"simulating {n_cases} cases", n_rec, enabled=progress) as bar:
         while done < n_rec:
             m = min(size, n_rec - done)
-            state, recs = batched_calls(cfg, m)[1](params, profile, deviations, state, done)
+            state, recs = batched_calls(cfg, m, split)[1](params, profile, deviations, state, done)
             jax.block_until_ready(recs)
             parts.append(recs)
             done += m

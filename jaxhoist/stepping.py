@@ -16,8 +16,10 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import constraints as cons
+from ._pytree import is_concrete
 from .assembly import Layout, System, assemble, integral_basis, load_matrix
 from .contact import new_mask, smooth_contact_system, smooth_step
 from .kkt import DENSE_ROPE_MAX, KKTFactor, factor, project, solve_kkt
@@ -39,6 +41,23 @@ from .solver import SolverConfig, coefficients
 #: limits of the profiles are taken this far from the jump).
 JUMP_TOLERANCE = 1e-9
 DENSE_LOAD = True
+
+
+def steps_split(profile, dt: float, t_end: float) -> bool:
+    """Whether a jump of a(t) in (0, ``t_end``) lies strictly inside a grid step of ``dt`` [s].
+
+    A static choice of the compiled program: without such a jump the split branch of
+    :func:`step` is never taken, and leaving it out halves the program (and its compile
+    time). Conservative: True for a traced profile, and for a jump within half the tolerance
+    of the boundary between "on" and "inside" (taking the branch there is exact either way).
+    """
+    if not is_concrete(profile):
+        return True
+    with jax.ensure_compile_time_eval():  # concrete leaves: evaluate now, even inside a trace
+        jumps = np.asarray(profile.jump_times, dtype=np.float64).ravel()
+    jumps = jumps[(jumps > 0.0) & (jumps < t_end)]
+    off_grid = np.abs(jumps - np.round(jumps / dt) * dt)
+    return bool(np.any(off_grid > 0.5 * JUMP_TOLERANCE))
 
 
 class State(NamedTuple):
@@ -109,13 +128,20 @@ class Context(NamedTuple):
     jumps: jnp.ndarray
     batch_axis: str | None = None
     shared: bool = False
+    split: bool = True
 
 
-def prepare(params, profile, dev, cfg: SolverConfig, batch_axis: str | None = None, shared: bool = False):
-    """The run's :class:`Context` and the deviation broadcast to the ropes."""
+def prepare(
+    params, profile, dev, cfg: SolverConfig, batch_axis: str | None = None, shared: bool = False, split: bool = True
+):
+    """The run's :class:`Context` and the deviation broadcast to the ropes.
+
+    ``split``: some grid step may contain a jump of a(t) (:func:`steps_split`; static).
+    """
     layout = Layout(params.n_ropes, cfg.n_elements)
     jumps = jnp.sort(jnp.asarray(profile.jump_times, dtype=jnp.float64).reshape(-1))
-    ctx = Context(layout, cons.matrix(params, layout), integral_basis(cfg.n_elements), jumps, batch_axis, shared)
+    basis = integral_basis(cfg.n_elements)
+    ctx = Context(layout, cons.matrix(params, layout), basis, jumps, batch_axis, shared, split)
     return ctx, dev.for_ropes(params.n_ropes)
 
 
@@ -279,7 +305,7 @@ def step(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, i,
 
         return jax.lax.scan(land, (s, t0), (ends, last))[0][0]
 
-    if jumps.shape[0] == 0:
+    if jumps.shape[0] == 0 or not ctx.split:
         return plain(state)
     return jax.lax.cond(any_design(pl.inside, ctx), split, plain, state)
 

@@ -1,4 +1,25 @@
-"""Where the time of one simulation step goes (``jaxhoist simulate --timing``)."""
+"""Where the time of a simulation step goes (``jaxhoist simulate --timing``, ``python -m benchmarks --timing``).
+
+The time loop (:mod:`jaxhoist.driver`) plans groups of steps ahead: the assembly and the
+factorisation of a group's step matrices run vectorised over its steps (and, in a sweep whose
+designs share parameters, once for the whole batch); each step then solves with its factor and
+updates the state. The split measured here follows that structure, per (batched) step:
+
+- ``assemble``: kinematics, deviation and assembly of a plan group, per step;
+- ``factor``: the factorisations (:func:`jaxhoist.kkt.factor`, and the dense load blocks) of
+  a plan group, per step;
+- ``solve_kkt``: one structured KKT solve with a given factor (all designs of the batch);
+- ``step``: one step of the driver's loop (plans amortised, recording of every
+  ``record_every``-th step included);
+- ``record``: one recorded sample;
+- ``rest`` = step - assemble - factor - solve_kkt: predictor, load, mask, checks, rare
+  branches, loop overhead.
+
+Each piece is jit-compiled and called ``repeats`` times in a chain inside one ``lax.scan``
+(every call depends on the previous one through an ``eps * x`` perturbation without numerical
+effect, so nothing is hoisted out of the loop and Python dispatch is excluded), after a
+warm-up call, timed with ``block_until_ready`` (best of 5).
+"""
 
 from __future__ import annotations
 
@@ -8,31 +29,27 @@ import jax
 import jax.numpy as jnp
 
 from . import constraints as cons
-from .assembly import assemble
-from .assembly import combine as combine_blocks
+from .batch import AXIS, batch_axes
 from .deviation import DriveDeviation
-from .driver import check_inputs, n_records, run, start
-from .kkt import solve_kkt
-from .newmark import alpha_predict
+from .driver import advance_impl, check_inputs, n_records, plan_group, run, start_impl
+from .kkt import factor, solve_factored
+from .newmark import alpha_predict, dynamic_load, step_matrix
 from .params import HoistParams
 from .solver import SolverConfig, coefficients, is_int
-from .stepping import frame, prepare, sample, step
+from .stepping import plan, plans, prepare, sample
+
+EPS = 1e-300  # eps * (previous output): a data dependency without numerical effect
 
 
 def time_step(
     params: HoistParams, profile, deviation: DriveDeviation, config: SolverConfig | None = None, *, repeats: int = 200
 ) -> dict:
-    """Where the time of one step goes, measured on the run's actual inputs.
+    """Where the time of one step goes, measured on the run's actual inputs (one design).
 
-    ``us_per_call`` (and ``fraction_of_step``, relative to one full step) of
-    ``assemble`` (:func:`jaxhoist.assembly.assemble` at t = dt), ``solve_kkt`` (the structured
-    KKT solve of a step, :func:`jaxhoist.kkt.solve_kkt`), ``step`` (one full grid step, :func:`jaxhoist.stepping.step`:
-    frame, predictor, solve, mask, impact and restart checks) and ``record`` (:func:`jaxhoist.stepping.sample`). Each
-    is jit-compiled and called ``repeats`` times in a chain inside one ``lax.scan`` (every call
-    depends on the previous one, so nothing is hoisted out of the loop and Python dispatch is
-    excluded), after a warm-up call, timed with ``block_until_ready``; ``rest`` = step -
-    assemble - solve_kkt. Then the whole run (``simulate`` without progress):
-    ``compile_s``, ``run_s``, ``steps_per_s`` and ``run_us_per_step`` (recording included).
+    Returns ``us_per_call`` (and ``fraction_of_step``, relative to one full step) of
+    ``assemble``, ``factor``, ``solve_kkt``, ``step``, ``record`` and ``rest`` (see the module
+    docstring), then the whole run (``simulate`` without progress): ``compile_s``, ``run_s``,
+    ``steps_per_s`` and ``run_us_per_step`` (recording included).
     """
     return time_step_and_run(params, profile, deviation, config or SolverConfig(), repeats)[0]
 
@@ -43,68 +60,7 @@ def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: in
     if not (is_int(repeats) and repeats >= 1):
         raise ValueError(f"repeats = {repeats!r} must be an integer >= 1")
     n_rec = n_records(profile, cfg)
-    state, _ = start(params, profile, deviation, cfg)
-    co = coefficients(cfg)
-    eps = 1e-300  # eps * (previous output): a data dependency without numerical effect
-
-    def chained(setup, body, x0):
-        """jit: ``setup`` once, then ``repeats`` chained calls of ``body(setup_output, x)``."""
-
-        def run(params, profile, dev, state, x0):
-            ctx, dev = prepare(params, profile, dev, cfg)
-            fixed = setup(params, profile, dev, ctx, state)
-            return jax.lax.scan(lambda x, _: (body(fixed, x), None), x0, None, length=repeats)[0]
-
-        args = (params, profile, deviation, state, x0)
-        fn = jax.jit(run)
-        jax.block_until_ready(fn(*args))  # compile and warm up
-        return 1e6 * _best_time(lambda: fn(*args), 5) / repeats
-
-    def assemble_setup(params, profile, dev, ctx, state):
-        return params, profile.kinematics(cfg.dt, -1), ctx.basis
-
-    def assemble_body(fixed, x):
-        params, (l, v, a), basis = fixed
-        return _total(assemble(params, l + eps * x, v, a, cfg.n_elements, basis, cfg.formulation))
-
-    def kkt_setup(params, profile, dev, ctx, state):
-        fr = frame(params, profile, dev, cfg, ctx, cfg.dt, cfg.dt, -1)
-        M, C, K, F = fr.system
-        Qp, Vp = alpha_predict(state.Q, state.V, state.A, state.A_alg, cfg.dt, co)
-        Keff = combine_blocks((1.0, M), (co.gamma_eff * cfg.dt, C), (co.beta_eff * cfg.dt**2, K))
-        rhs_con = (fr.b - ctx.G @ Qp) / (co.beta_eff * cfg.dt**2)
-        return Keff, F - C @ Vp - K @ Qp, cons.ConstraintRows(ctx.G, rhs_con, cons.row_weights(state.mask), fr.comp)
-
-    def kkt_body(fixed, x):
-        # Matrix and load are perturbed by eps * x: no factorisation is loop-invariant.
-        Keff, rhs, rows = fixed
-        d = eps * x
-        sol, lam = solve_kkt(Keff._replace(ropes=Keff.ropes + d, conv=Keff.conv + d), rhs + d, rows)
-        return _total((sol, lam))
-
-    def step_setup(params, profile, dev, ctx, state):
-        return params, profile, dev, ctx
-
-    def record_setup(params, profile, dev, ctx, state):
-        return params, profile, dev, ctx, state
-
-    def step_body(fixed, x):
-        s, i = x
-        return step(*fixed[:3], cfg, fixed[3], s, i), i + 1
-
-    def record_body(fixed, x):
-        params, profile, dev, ctx, state = fixed
-        return _total(sample(params, profile, dev, cfg, ctx, state._replace(Q=state.Q + eps * x), cfg.dt))
-
-    zero = jnp.zeros(())
-    us = {
-        "assemble": chained(assemble_setup, assemble_body, zero),
-        "solve_kkt": chained(kkt_setup, kkt_body, zero),
-        "step": chained(step_setup, step_body, (state, jnp.asarray(0, dtype=jnp.int64))),
-        "record": chained(record_setup, record_body, zero),
-    }
-    us["rest"] = us["step"] - us["assemble"] - us["solve_kkt"]
-    n_steps = n_rec * cfg.record_every
+    out = split_step(params, profile, deviation, cfg, None, repeats)
     t0 = time.perf_counter()
     compiled = run.lower(params, profile, deviation, cfg, n_rec).compile()
     compile_s = time.perf_counter() - t0
@@ -115,18 +71,168 @@ def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: in
         return runs[-1]
 
     run_s = _best_time(timed_run, 3, budget=2.0)
-    res = runs[-1]
-    out = {
+    n_steps = n_rec * cfg.record_every
+    out.update(
+        n_steps=n_steps,
+        compile_s=compile_s,
+        run_s=run_s,
+        steps_per_s=n_steps / run_s,
+        run_us_per_step=1e6 * run_s / n_steps,
+    )
+    return out, runs[-1]
+
+
+def time_batched_step(
+    params: HoistParams, profile, deviations: DriveDeviation, config: SolverConfig | None = None, *, repeats: int = 20
+) -> dict:
+    """:func:`time_step` for one batched step of a sweep (:func:`jaxhoist.sweep` inputs, one chunk).
+
+    Any leaf of ``params`` / ``deviations`` may carry the batch axis (see
+    :func:`jaxhoist.batch.batch_axes`); designs sharing parameters share assembly and
+    factorisation, as in :func:`jaxhoist.sweep`. Adds ``batch`` (B), ``shared``,
+    ``us_per_design_step`` (``us_per_call`` / B) and ``kflop`` (XLA's cost analysis of each
+    piece, per batched step; ``step``: planned share plus one common-path step, both branches of
+    the rare restart/impact branch counted as XLA's cost analysis counts them).
+    """
+    cfg = config or SolverConfig()
+    p_axes, d_axes, B = batch_axes(params, deviations)
+    out = split_step(params, profile, deviations, cfg, (p_axes, d_axes, B), repeats)
+    out["us_per_design_step"] = {k: v / B for k, v in out["us_per_call"].items()}
+    return out
+
+
+def split_step(params, profile, dev, cfg: SolverConfig, batch=None, repeats: int = 20) -> dict:
+    """The per-step split of :func:`time_step` (``batch`` None) or :func:`time_batched_step`
+    (``batch`` = ``(p_axes, d_axes, B)``)."""
+    is_none = lambda x: x is None
+    if batch is None:
+        axis, shared, B = None, False, 1
+
+        def vm(f, extra=()):
+            return f
+    else:
+        p_axes, d_axes, B = batch
+        shared = all(a is None for a in jax.tree_util.tree_flatten(p_axes, is_leaf=is_none)[0])
+
+        def vm(f, extra=()):  # f(params, dev, *extra, [x]) vmapped as jaxhoist.sweep does; x unbatched
+            def g(p, d, *xs):
+                axes = (p_axes, d_axes) + tuple(extra) + (None,) * (len(xs) - len(extra))
+                return jax.vmap(f, in_axes=axes, axis_name=AXIS)(p, d, *xs)
+
+            return g
+
+        axis = AXIS
+    every, group = cfg.record_every, plan_group(cfg.record_every)
+    co = coefficients(cfg)
+    i0 = jnp.asarray(3, jnp.int64)
+
+    def scaled(tree, x):  # every float leaf times (1 + eps x): depends on x, unchanged in value
+        return jax.tree_util.tree_map(
+            lambda a: a * (1.0 + EPS * x) if jnp.issubdtype(a.dtype, jnp.floating) else a, tree
+        )
+
+    def context(p, d):
+        return prepare(p, profile, d, cfg, axis, shared)
+
+    def initial(p, d):
+        return start_impl(p, profile, d, cfg)[0]
+
+    state = jax.jit(vm(initial))(params, dev)
+    state_axes = (jax.tree_util.tree_map(lambda _: 0, state),)
+
+    def assemble_body(p, d, x):
+        p = scaled(p, x)
+        ctx, d = context(p, d)
+        return _total(jax.vmap(lambda j: plan(p, profile, d, cfg, ctx, i0 + j, factored=False))(jnp.arange(group)))
+
+    def group_plans(p, d):
+        ctx, d = context(p, d)
+        return plans(p, profile, d, cfg, ctx, i0, group)
+
+    def factor_body(p, d, x):
+        ctx, _ = context(p, d)
+        sys_ = scaled(group_plans(p, d).frame.system, x)
+        fac = factor(step_matrix(sys_, cfg.dt, co.beta_eff, co.gamma_eff), ctx.shared, unroll=True)
+        return _total(fac) + _total(group_plans(p, d).frame.ck)
+
+    def solve_setup(p, d, s):
+        fr = jax.tree_util.tree_map(lambda a: a[0], group_plans(p, d).frame)
+        Qp, Vp = alpha_predict(s.Q, s.V, s.A, s.A_alg, cfg.dt, co)
+        ctx, _ = context(p, d)
+        target = (fr.b - ctx.G @ Qp) / (co.beta_eff * cfg.dt**2)
+        rows = cons.ConstraintRows(ctx.G, target, cons.row_weights(s.mask), fr.comp)
+        return dynamic_load(fr.system, Vp, Qp, fr.ck), rows, fr.factor
+
+    load, rows, fac = jax.jit(vm(solve_setup, state_axes))(params, dev, state)
+    if shared:  # one factor for the whole batch, as in the loop (not B copies)
+        fac = jax.tree_util.tree_map(lambda a: a[0], fac)
+    rows_axes = cons.ConstraintRows(None if shared else 0, 0, 0, None if shared else 0)
+    fac_axes = jax.tree_util.tree_map(lambda _: None if shared else 0, fac)
+
+    def solve_body(p, d, load, rows, fac, x):
+        return _total(solve_factored(fac, load * (1.0 + EPS * x), rows))
+
+    def step_body(p, d, s, x):
+        s = jax.tree_util.tree_map(lambda a: a + EPS * x if jnp.issubdtype(a.dtype, jnp.floating) else a, s)
+        return _total(advance_impl(p, profile, d, cfg, s, 1, 0, axis, shared))
+
+    def record_body(p, d, s, x):
+        ctx, d = context(p, d)
+        return _total(sample(p, profile, d, cfg, ctx, s._replace(Q=s.Q + EPS * x), cfg.dt))
+
+    if shared:  # G and the compliances are shared too; loads, targets and weights are per design
+        rows = rows._replace(G=rows.G[0], compliance=rows.compliance[0])
+    pieces = {
+        "assemble": (assemble_body, (), (), group),
+        "factor": (factor_body, (), (), group),
+        "solve_kkt": (solve_body, (load, rows, fac), (0, rows_axes, fac_axes), 1),
+        "step": (step_body, (state,), state_axes, every),
+        "record": (record_body, (state,), state_axes, 1),
+    }
+    us, flops = {}, {}
+    for name, (body, extra, axes, per) in pieces.items():
+        t, flops[name] = _chained(vm(body, axes), (params, dev) + tuple(extra), repeats)
+        us[name] = t / per
+    us["rest"] = us["step"] - us["assemble"] - us["factor"] - us["solve_kkt"]
+    # XLA counts a loop body once: one record's advance is the plan of a group, one step and a
+    # sample. Per step: the plan's share, that one step, and the share of the sample.
+    planned = flops["assemble"] + flops["factor"]
+    one_step = max(flops["step"] - planned - flops["record"], 0.0)
+    kflop = {
+        "assemble": flops["assemble"] / group / 1e3,
+        "factor": flops["factor"] / group / 1e3,
+        "solve_kkt": flops["solve_kkt"] / 1e3,
+        "record": flops["record"] / 1e3,
+        "step": (planned / group + one_step + flops["record"] / every) / 1e3,
+    }
+    kflop["rest"] = max(kflop["step"] - kflop["assemble"] - kflop["factor"] - kflop["solve_kkt"], 0.0)
+    return {
         "us_per_call": us,
         "fraction_of_step": {k: v / us["step"] for k, v in us.items()},
+        "kflop": kflop,
+        "gflop_per_s": kflop["step"] / us["step"],
         "repeats": repeats,
-        "n_steps": n_steps,
-        "compile_s": compile_s,
-        "run_s": run_s,
-        "steps_per_s": n_steps / run_s,
-        "run_us_per_step": 1e6 * run_s / n_steps,
+        "batch": B,
+        "shared": shared,
+        "plan_group": group,
     }
-    return out, res
+
+
+def _chained(body, args, repeats):
+    """Best time [us] of one call of ``body(*args, x) -> scalar`` in a chain of ``repeats``, and
+    its flops (XLA's cost analysis of one call)."""
+
+    def chain(args):
+        return jax.lax.scan(
+            lambda x, _: (x + EPS * jnp.sum(body(*args, x)), None), jnp.zeros(()), None, length=repeats
+        )[0]
+
+    fn = jax.jit(chain)
+    jax.block_until_ready(fn(args))  # compile and warm up
+    t = 1e6 * _best_time(lambda: fn(args), 5) / repeats
+    cost = jax.jit(lambda args: body(*args, jnp.zeros(()))).lower(args).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    return t, float(cost.get("flops", 0.0)) if cost else 0.0
 
 
 def _total(tree):
@@ -134,7 +240,7 @@ def _total(tree):
     leaves = [
         jnp.sum(x) for x in map(jnp.asarray, jax.tree_util.tree_leaves(tree)) if jnp.issubdtype(x.dtype, jnp.floating)
     ]
-    return sum(leaves)
+    return sum(leaves) if leaves else jnp.zeros(())
 
 
 def _best_time(fn, tries, budget=float("inf")):

@@ -94,12 +94,24 @@ def test_simulate_timing_and_integrator_options(tmp_path, capsys, monkeypatch):
     ]
     assert main(argv) == 0
     text = capsys.readouterr().out
-    for word in ("assembly.assemble", "kkt.solve_kkt", "stepping.step", "stepping.sample", "steps/s", "compile"):
+    for word in (
+        "stepping.plan",
+        "kkt.factor",
+        "kkt.solve_factored",
+        "stepping.sample",
+        "steps/s",
+        "compile",
+        "GFLOP/s",
+    ):
         assert word in text, text
     prof, res = seen[0]
     us = prof["us_per_call"]
-    assert set(us) == {"assemble", "solve_kkt", "step", "record", "rest"}
-    assert all(us[k] > 0 for k in ("assemble", "solve_kkt", "step", "record")) and us["solve_kkt"] < us["step"]
+    assert set(us) == {"assemble", "factor", "solve_kkt", "step", "record", "rest"}
+    assert (
+        all(us[k] > 0 for k in ("assemble", "factor", "solve_kkt", "step", "record")) and us["solve_kkt"] < us["step"]
+    )
+    # XLA's flop count: the factorisation and the solve are parts of the step.
+    assert 0 < prof["kflop"]["solve_kkt"] < prof["kflop"]["step"] and prof["kflop"]["factor"] > 0
     assert prof["fraction_of_step"]["step"] == 1.0 and prof["n_steps"] == 200 and prof["compile_s"] > 0
     d = np.load(out)
     solver = json.loads(str(d["meta"]))["case"]["solver"]

@@ -259,3 +259,16 @@ def test_interval_mean_recording(paper_params, paper_profile):
         acc = accumulate(acc, r)
     out = reduce_interval(acc, 2)
     assert np.asarray(out.slack).tolist() == [[False, True]] and np.asarray(out.valid).tolist() == [False]
+
+
+def test_split_branch_only_where_a_jump_falls_inside_a_step():
+    from jaxhoist.stepping import JUMP_TOLERANCE, steps_split
+
+    prof = jh.TrapezoidalProfile()  # jumps at 0, 16, 96, 112 s
+    assert not steps_split(prof, 1e-3, 112.0)  # all on the 1 ms grid
+    assert steps_split(prof, 0.7e-3, 112.0)  # 16 s / 0.7 ms = 22857.14 steps: inside a step
+    assert not steps_split(prof, 0.7e-3, 10.0)  # ... but past the end of a 10 s run
+    # Within the tolerance of a grid time counts as on the grid, as in the step itself.
+    near = jh.TrapezoidalProfile(a_max=16.0 / (16.0 + 0.3 * JUMP_TOLERANCE))
+    assert not steps_split(near, 1e-3, 112.0)
+    assert steps_split(jh.TrapezoidalProfile(a_max=16.0 / 16.0005), 1e-3, 112.0)

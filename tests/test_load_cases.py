@@ -247,7 +247,9 @@ def test_emergency_stop_lands_on_off_grid_jumps():
     t = off.t
     shift = OFF_GRID - ON_GRID
     before = t < T_TRIP + ON_GRID
-    np.testing.assert_array_equal(off.conveyance_disp[before], on.conveyance_disp[before])
+    # The same steps before the trip; the programs differ (only the off-grid run has the split
+    # branch), so the sums may round differently: to round-off, not bit for bit.
+    np.testing.assert_allclose(off.conveyance_disp[before], on.conveyance_disp[before], rtol=0, atol=1e-12)
     after = t >= T_TRIP + OFF_GRID + V_MAX / DECEL  # from the stop to the end, 4.7 s
     u_on = CubicSpline(t, on.conveyance_disp[:, 0])  # the conveyance's vertical displacement
     u_off = off.conveyance_disp[after, 0]

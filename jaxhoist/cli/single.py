@@ -86,14 +86,19 @@ def print_timing(timing: dict, cfg: SolverConfig) -> None:
         f"jitted, {timing['repeats']} chained calls each (best of 5)"
     )
     labels = {
-        "assemble": "matrix assembly (assembly.assemble)",
-        "solve_kkt": "KKT solve (kkt.solve_kkt)",
-        "rest": "rest of the step (frame, predictor, mask, checks)",
-        "step": "one full step (stepping.step)",
+        "assemble": "assembly of the step's plan (stepping.plan)",
+        "factor": "factorisation (kkt.factor)",
+        "solve_kkt": "KKT solve with the factor (kkt.solve_factored)",
+        "rest": "rest of the step (predictor, mask, checks)",
+        "step": "one full step (driver loop, stepping.step)",
         "record": "recording (stepping.sample)",
     }
-    for key in ("assemble", "solve_kkt", "rest", "step", "record"):
-        print(f"  {labels[key]:<52s} {us[key]:9.2f} us  {frac[key]:6.3f} of a step")
+    kflop = timing.get("kflop", {})
+    for key in ("assemble", "factor", "solve_kkt", "rest", "step", "record"):
+        flop = f"  {kflop[key]:8.1f} kflop" if key in kflop else ""
+        print(f"  {labels[key]:<52s} {us[key]:9.2f} us  {frac[key]:6.3f} of a step{flop}")
+    if "gflop_per_s" in timing:
+        print(f"  achieved: {timing['gflop_per_s']:.2f} GFLOP/s (XLA's cost analysis over the measured step time)")
     print(
         f"run: {timing['n_steps']} steps, compile {timing['compile_s']:.2f} s, run {timing['run_s']:.3f} s = "
         f"{timing['steps_per_s']:.0f} steps/s ({timing['run_us_per_step']:.2f} us/step incl. recording)"

@@ -1,0 +1,188 @@
+"""Throughput of single runs and batch sweeps: ``python -m benchmarks --only throughput``.
+
+Per design-step times, measured side by side in one process after compilation (the second
+call of each compiled function), for one ``simulate``, deviation sweeps (designs differing
+only in ``DriveDeviation``: they share assembly and factorisation) and parameter sweeps
+(designs differing in ``HoistParams`` leaves: per-design work, vectorised across designs), the
+NumPy peer in the same run, the split of one (batched) step from
+:func:`jaxhoist.timing.time_batched_step`, slack-heavy against tight sweeps over full descents,
+and the ``jaxhoist tolerance`` command end to end.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+import jaxhoist as jh
+from jaxhoist import timing
+
+P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
+TIGHT = (0.0, 5e-4)  # xi range of the tight designs (no rope goes slack)
+SLACK_HEAVY = (1.2e-3, 2e-3)  # xi range of designs whose ropes go slack during the descent
+
+
+def _first_second(fn):
+    """``(first call [s], second call [s])``, each blocked until ready: compile + run, run."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn())
+    t1 = time.perf_counter()
+    jax.block_until_ready(fn())
+    return t1 - t0, time.perf_counter() - t1
+
+
+def deviations(B: int, lo: float, hi: float) -> jh.DriveDeviation:
+    """``B`` paper deviations with xi evenly spaced in [lo, hi] (fields ``(B, 2)``)."""
+    return jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(jnp.linspace(lo, hi, B))
+
+
+def parameters(B: int) -> jh.HoistParams:
+    """``B`` hoists with the conveyance mass and the ropes' Qa scaled by 0.8 .. 1.2."""
+    scale = jnp.linspace(0.8, 1.2, B)
+    return P.replace(m_c=P.m_c * scale, Qa=jnp.outer(scale, P.Qa))
+
+
+def _row(kind, B, first, second, steps):
+    us = 1e6 * second / (B * steps)
+    return {"kind": kind, "B": B, "us_per_design_step": us, "design_steps_per_s": 1e6 / us, "compile_s": first - second}
+
+
+def throughput(quick: bool) -> dict:
+    """All throughput measurements (a JSON-able dict)."""
+    from .numpy_peer import Model
+
+    t_end = 0.1 if quick else 0.5
+    cfg = jh.SolverConfig(t_end=t_end, record_every=10)
+    steps = round(t_end / cfg.dt)
+    dev1 = jh.DriveDeviation.paper(xi=5e-4)
+    out: dict = {"t_end_s": t_end, "steps": steps, "n_elements": cfg.n_elements, "dt_s": cfg.dt}
+
+    t_np = time.perf_counter()
+    Model(5).run(t_end=t_end)
+    out["numpy_us_per_step"] = 1e6 * (time.perf_counter() - t_np) / steps
+
+    rows = [_row("single", 1, *_first_second(lambda: jh.simulate(P, PROFILE, dev1, cfg).tension_bottom), steps)]
+    for B in (1, 8, 64) if quick else (1, 8, 64, 256, 1024):
+        devs = deviations(B, *TIGHT)
+        run = lambda: jh.sweep(P, PROFILE, devs, cfg, chunk_size=B).tension_bottom  # noqa: B023 (called at once)
+        rows.append(_row("deviation sweep", B, *_first_second(run), steps))
+    for B in (8,) if quick else (8, 64):
+        params = parameters(B)
+        run = lambda: jh.sweep(params, PROFILE, dev1, cfg, chunk_size=B).tension_bottom  # noqa: B023
+        rows.append(_row("parameter sweep", B, *_first_second(run), steps))
+    for r in rows:
+        r["numpy_over_this"] = out["numpy_us_per_step"] / r["us_per_design_step"]
+        r["full_descents_per_min"] = 60.0 / (r["us_per_design_step"] * 1e-6 * 112_000)
+    out["rows"] = rows
+
+    # The split of one step: single, a deviation batch and a parameter batch.
+    split_cfg = jh.SolverConfig(t_end=t_end, record_every=10)
+    B_dev, B_par = (64, 8) if quick else (256, 64)
+    out["split"] = {
+        "single": _split(timing.time_batched_step(P, PROFILE, deviations(1, *TIGHT), split_cfg), 1),
+        f"deviation sweep B = {B_dev}": _split(
+            timing.time_batched_step(P, PROFILE, deviations(B_dev, *TIGHT), split_cfg), B_dev
+        ),
+        f"parameter sweep B = {B_par}": _split(
+            timing.time_batched_step(parameters(B_par), PROFILE, dev1, split_cfg), B_par
+        ),
+    }
+
+    # Slack-heavy against tight designs over full descents (one compiled program: same shapes).
+    B = 4 if quick else 16
+    full = jh.SolverConfig(t_end=20.0 if quick else None, record_every=100)
+    full_steps = round((full.t_end or 112.0) / full.dt)
+    sweeps = {}
+    for name, lo_hi in (("tight", TIGHT), ("slack-heavy", SLACK_HEAVY)):
+        devs = deviations(B, *lo_hi)
+        first, second = _first_second(lambda: jh.sweep(P, PROFILE, devs, full, chunk_size=B).tension_bottom)  # noqa: B023
+        res = jh.sweep(P, PROFILE, devs, full, chunk_size=B)
+        sweeps[name] = {
+            "us_per_design_step": 1e6 * second / (B * full_steps),
+            "designs_with_slack": int(jnp.any(res.slack, axis=(1, 2)).sum()),
+        }
+    out["slack"] = {
+        "B": B,
+        "t_end_s": full.t_end or 112.0,
+        **sweeps,
+        "ratio": sweeps["slack-heavy"]["us_per_design_step"] / sweeps["tight"]["us_per_design_step"],
+    }
+
+    if not quick:
+        with tempfile.TemporaryDirectory() as tmp:
+            cmd = [sys.executable, "-m", "jaxhoist", "tolerance", "--limit", "0.10", "--samples", "64"]
+            cmd += ["--out", str(Path(tmp) / "tolerance.json")]
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            out["tolerance_cli"] = {
+                "command": "jaxhoist tolerance --limit 0.10 --samples 64",
+                "wall_s": time.perf_counter() - t0,
+                "returncode": proc.returncode,
+            }
+    return out
+
+
+def _split(t: dict, B: int) -> dict:
+    """The parts of :func:`jaxhoist.timing.time_batched_step` kept in the results."""
+    return {
+        "B": B,
+        "us_per_design_step": {k: v / B for k, v in t["us_per_call"].items()},
+        "fraction_of_step": t["fraction_of_step"],
+        "kflop_per_design_step": {k: v / B for k, v in t["kflop"].items()},
+        "gflop_per_s": t["gflop_per_s"],
+        "shared": t["shared"],
+    }
+
+
+def markdown(t: dict) -> list[str]:
+    """The RESULTS.md section of :func:`throughput`."""
+    L = [
+        f"## Throughput (n = {t['n_elements']}, dt = {1e3 * t['dt_s']:g} ms, tight case, "
+        f"{t['t_end_s']:g} s simulated per design, after compilation)",
+        "",
+        f"NumPy peer in the same run: {t['numpy_us_per_step']:.0f} us/step. Sweeps run in one chunk "
+        "(`chunk_size = B`).",
+        "",
+        "| run | B | us per design-step | design-steps/s | full descents/min | NumPy peer / this | compile s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in t["rows"]:
+        L.append(
+            f"| {r['kind']} | {r['B']} | {r['us_per_design_step']:.2f} | {r['design_steps_per_s']:.3g} | "
+            f"{r['full_descents_per_min']:.1f} | {r['numpy_over_this']:.0f}x | {r['compile_s']:.1f} |"
+        )
+    L += [
+        "",
+        "### Split of one step (`jaxhoist.timing.time_batched_step`, per design-step)",
+        "",
+        "XLA's cost analysis gives the flops; GFLOP/s = flops of a step over its measured time.",
+        "",
+        "| case | assemble us | factor us | solve us | rest us | step us | kflop/step | GFLOP/s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, s in t["split"].items():
+        u = s["us_per_design_step"]
+        L.append(
+            f"| {name} | {u['assemble']:.2f} | {u['factor']:.2f} | {u['solve_kkt']:.2f} | {u['rest']:.2f} | "
+            f"{u['step']:.2f} | {s['kflop_per_design_step']['step']:.1f} | {s['gflop_per_s']:.2f} |"
+        )
+    s = t["slack"]
+    L += [
+        "",
+        f"Slack-heavy (xi {SLACK_HEAVY[0]:g}..{SLACK_HEAVY[1]:g}) against tight (xi {TIGHT[0]:g}..{TIGHT[1]:g}) "
+        f"sweeps of B = {s['B']} over {s['t_end_s']:g} s: **{s['ratio']:.2f}x** per design-step "
+        f"({s['slack-heavy']['us_per_design_step']:.2f} vs {s['tight']['us_per_design_step']:.2f} us).",
+    ]
+    if "tolerance_cli" in t:
+        c = t["tolerance_cli"]
+        L += [
+            "",
+            f"`{c['command']}` end to end (verification included): **{c['wall_s']:.0f} s** (exit {c['returncode']}).",
+        ]
+    return L
