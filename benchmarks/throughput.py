@@ -44,8 +44,8 @@ def deviations(B: int, lo: float, hi: float) -> jh.DriveDeviation:
 
 def parameters(B: int) -> jh.HoistParams:
     """``B`` hoists with the conveyance mass and the ropes' Qa scaled by 0.8 .. 1.2."""
-    scale = jnp.linspace(0.8, 1.2, B)
-    return P.replace(m_c=P.m_c * scale, Qa=jnp.outer(scale, P.Qa))
+    # Built under vmap, as a user would: the constructor validates one design at a time.
+    return jax.vmap(lambda s: P.replace(m_c=P.m_c * s, Qa=P.Qa * s))(jnp.linspace(0.8, 1.2, B))
 
 
 def _row(kind, B, first, second, steps):
