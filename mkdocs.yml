@@ -92,6 +92,7 @@ nav:
   - Home: index.md
   - Model: model.md
   - Consistent formulation: formulation.md
+  - Tension equaliser: equaliser.md
   - Guide:
       - Command line: guide/cli.md
   - Notebooks:
@@ -99,6 +100,7 @@ nav:
       - Two formulations: notebooks/formulations.ipynb
       - Tolerance design: notebooks/tolerance_design.ipynb
       - Load cases: notebooks/load_cases.ipynb
+      - Tension equaliser: notebooks/equaliser.ipynb
   - API reference:
       - api/index.md
       - Model inputs: api/inputs.md

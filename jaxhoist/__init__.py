@@ -16,11 +16,12 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
-from . import design, metrics  # noqa: E402
+from . import design, equaliser, metrics, stroke_design  # noqa: E402
 from .batch import sweep  # noqa: E402
 from .deviation import DriveDeviation  # noqa: E402
 from .driver import simulate  # noqa: E402
 from .emergency import EmergencyStop  # noqa: E402
+from .equaliser import Equaliser  # noqa: E402
 from .modal import modes, natural_frequencies, track_modes  # noqa: E402
 from .motion import ConstantLength, TrapezoidalProfile, profile_from_dict  # noqa: E402
 from .params import HoistParams  # noqa: E402
@@ -38,6 +39,7 @@ __all__ = [
     "ConstantLength",
     "DriveDeviation",
     "EmergencyStop",
+    "Equaliser",
     "HoistParams",
     "Result",
     "SCurveProfile",
@@ -46,11 +48,13 @@ __all__ = [
     "TrapezoidalProfile",
     "__version__",
     "design",
+    "equaliser",
     "metrics",
     "modes",
     "natural_frequencies",
     "profile_from_dict",
     "simulate",
+    "stroke_design",
     "sweep",
     "track_modes",
 ]

@@ -2,7 +2,9 @@
 
 DOF layout (``Layout``): rope i occupies ``[i*2N, (i+1)*2N)`` with its N = 2n+1 longitudinal
 nodal displacements u_{i,0..2n} [m] first and its torsional angles theta_{i,0..2n} [rad]
-second; the last three DOFs are the conveyance's u_c [m], theta_c [rad], phi_c [rad].
+second; then the conveyance's u_c [m], theta_c [rad], phi_c [rad]; with a tension equaliser
+(``params.equaliser``) the k piston displacements y_1..y_k [m] come last (docs/equaliser.md).
+The conveyance DOFs and the pistons are the "small" DOFs of the structured solve.
 """
 
 from __future__ import annotations
@@ -15,14 +17,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from .elements import Integrals, all_integrals, element_matrices, rope_element_matrices
+from .equaliser import small_blocks as equaliser_blocks
 from .params import ROPE_FIELDS
 
 
 class Layout(NamedTuple):
-    """Static DOF bookkeeping for ``k`` ropes of ``n`` elements."""
+    """Static DOF bookkeeping for ``k`` ropes of ``n`` elements and ``pistons`` equaliser
+    cylinders (0 without an equaliser, else k)."""
 
     k: int
     n: int
+    pistons: int = 0
 
     @property
     def nodes(self) -> int:
@@ -34,7 +39,16 @@ class Layout(NamedTuple):
 
     @property
     def size(self) -> int:
-        return self.k * self.per_rope + 3
+        return self.k * self.per_rope + 3 + self.pistons
+
+    @property
+    def small(self) -> int:
+        """Number of small DOFs: the conveyance's 3 and the pistons."""
+        return 3 + self.pistons
+
+    def piston(self, cylinder):
+        """Index of y_cylinder (may be an array); only with ``pistons`` > 0."""
+        return self.conveyance + 3 + cylinder
 
     def u(self, rope, node):
         """Index of u_{rope,node} (rope and node may be arrays)."""
@@ -56,11 +70,12 @@ def element_dofs(n: int) -> np.ndarray:
 
 
 class Blocks(NamedTuple):
-    """A block-diagonal global matrix: rope blocks as element matrices and the conveyance.
+    """A block-diagonal global matrix: rope blocks as element matrices and the small DOFs.
 
     ``ropes`` ``(k, n, 6, 6)``: rope i's matrix is the sum of its element matrices (rows and
     columns in the element's local order u_a, u_b, u_c, theta_a, theta_b, theta_c of its nodes
-    2j, 2j+1, 2j+2); ``conv`` ``(3, 3)``. Ropes are coupled to each other and to the conveyance
+    2j, 2j+1, 2j+2); ``conv`` ``(m, m)`` on the small DOFs (m = 3, the conveyance, or 3 + k
+    with an equaliser's pistons). Ropes are coupled to each other and to the conveyance
     only through the constraints, and each rope's matrix is banded, so nothing in the time loop
     forms a dense matrix: products and solves work on the element matrices at O(n) cost.
     """
@@ -132,11 +147,12 @@ def _rope_blocks(params, length, velocity, acceleration, n, formulation):
 
 
 def _block_diag(ropes, conv):
-    """Place ``(k, s, s)`` rope blocks and a ``(3, 3)`` conveyance block on a diagonal."""
+    """Place ``(k, s, s)`` rope blocks and an ``(m, m)`` small block on a diagonal."""
     k, s, _ = ropes.shape
+    m = conv.shape[-1]
     eye = jnp.eye(k)
     top = jnp.einsum("ij,iab->iajb", eye, ropes).reshape(k * s, k * s)
-    out = jnp.zeros((k * s + 3, k * s + 3))
+    out = jnp.zeros((k * s + m, k * s + m))
     return out.at[: k * s, : k * s].set(top).at[k * s :, k * s :].set(conv)
 
 
@@ -160,8 +176,22 @@ def assemble_reference(params, length, velocity, acceleration, n: int, formulati
     return _with_conveyance(params, acceleration, m, c, k, f)
 
 
+def small_blocks(params, acceleration):
+    """M, C, K ``(m, m)`` and F ``(m,)`` of the small DOFs: :func:`conveyance_blocks`, and with an
+    equaliser the pistons' diagonal blocks (:func:`jaxhoist.equaliser.small_blocks`)."""
+    blocks = conveyance_blocks(params, acceleration)
+    if params.equaliser is None:
+        return blocks
+    pistons = equaliser_blocks(params.equaliser)
+    diag = [
+        jnp.block([[a, jnp.zeros((3, b.shape[0]))], [jnp.zeros((b.shape[0], 3)), b]])
+        for a, b in zip(blocks[:3], pistons[:3])
+    ]
+    return (*diag, jnp.concatenate([blocks[3], pistons[3]]))
+
+
 def _with_conveyance(params, acceleration, m, c, k, f):
-    Mc, Cc, Kc, Fc = conveyance_blocks(params, acceleration)
+    Mc, Cc, Kc, Fc = small_blocks(params, acceleration)
     return System(Blocks(m, Mc), Blocks(c, Cc), Blocks(k, Kc), jnp.concatenate([f.reshape(-1), Fc]))
 
 

@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import deviation as deviation_module
+from . import equaliser as equaliser_module
 from . import limits
 from . import params as params_module
 from .deviation import DriveDeviation
@@ -27,9 +28,10 @@ AXIS = "designs"
 def batch_axes(params: HoistParams, deviations: DriveDeviation):
     """in_axes pytrees (0 or None per leaf) and the batch size B, from the leaves' ranks.
 
-    Unambiguous by rank, never by comparing a length with k: a rope field of ``params`` is
-    batched when it is 2-d ``(B, k)``, a scalar field when it is 1-d ``(B,)``; a deviation
-    field when it is 2-d ``(B, k)`` (1-d deviation fields are per rope).
+    Unambiguous by rank, never by comparing a length with k: a rope field of ``params`` (and a
+    per-cylinder field of its equaliser) is batched when it is 2-d ``(B, k)``, a scalar field
+    (and ``Equaliser.circuit_stiffness``) when it is 1-d ``(B,)``; a deviation field when it
+    is 2-d ``(B, k)`` (1-d deviation fields are per rope).
 
     Raises:
         ValueError: For a leaf of the wrong rank, disagreeing batch sizes, or no batched leaf.
@@ -38,18 +40,27 @@ def batch_axes(params: HoistParams, deviations: DriveDeviation):
     p_axes: dict[str, int | None] = {}
     # Optional per-rope fields (breaking_force), when given, batch like the rope fields.
     present = [n for n in OPTIONAL_FIELDS if getattr(params, n) is not None]
-    for name in ROPE_FIELDS + SCALAR_FIELDS + tuple(present):
-        x = getattr(params, name)
-        expected = 0 if name in SCALAR_FIELDS else 1
+    fields = [
+        (f"HoistParams.{name}", getattr(params, name), name not in SCALAR_FIELDS)
+        for name in ROPE_FIELDS + SCALAR_FIELDS + tuple(present)
+    ]
+    if params.equaliser is not None:
+        eq = params.equaliser
+        fields += [
+            (f"Equaliser.{name}", getattr(eq, name), name in equaliser_module.CYLINDER_FIELDS)
+            for name in equaliser_module.FIELDS
+            if getattr(eq, name) is not None
+        ]
+    for label, x, per_rope in fields:
+        expected = 1 if per_rope else 0
         if x.ndim == expected + 1:
-            p_axes[name] = 0
-            sizes[f"HoistParams.{name}"] = x.shape[0]
+            p_axes[label] = 0
+            sizes[label] = x.shape[0]
         elif x.ndim == expected:
-            p_axes[name] = None
+            p_axes[label] = None
         else:
             raise ValueError(
-                f"HoistParams.{name} has shape {x.shape}; expected {'(k,)' if expected else '()'} "
-                "or with one leading batch axis"
+                f"{label} has shape {x.shape}; expected {'(k,)' if expected else '()'} or with one leading batch axis"
             )
     d_axes: dict[str, int | None] = {}
     for name in deviation_module.FIELDS:
@@ -65,16 +76,20 @@ def batch_axes(params: HoistParams, deviations: DriveDeviation):
             "(deviation fields need shape (B, k), params rope fields (B, k), scalar fields (B,))"
         )
     B = next(iter(sizes.values()))
-    pa = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(params), [p_axes[n] for n in leaf_names(params)])
+    pa = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(params), [p_axes[n] for n in leaf_labels(params)])
     da = jax.tree_util.tree_unflatten(
         jax.tree_util.tree_structure(deviations), [d_axes[n] for n in deviation_module.FIELDS]
     )
     return pa, da, B
 
 
-def leaf_names(tree) -> list[str]:
-    """Attribute names of the leaves of a dataclass pytree, in flattening order."""
-    return [path[0].name for path, _ in jax.tree_util.tree_flatten_with_path(tree)[0]]
+def leaf_labels(params: HoistParams) -> list[str]:
+    """``"HoistParams.<field>"`` or ``"Equaliser.<field>"`` of each leaf of ``params``, in order."""
+    out = []
+    for path, _ in jax.tree_util.tree_flatten_with_path(params)[0]:
+        nested = len(path) > 1 and path[0].name == "equaliser"
+        out.append(f"Equaliser.{path[1].name}" if nested else f"HoistParams.{path[0].name}")
+    return out
 
 
 def take(tree, axes, idx):

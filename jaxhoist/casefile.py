@@ -12,6 +12,11 @@ fields of ``HoistParams``, the motion profile, ``DriveDeviation`` and ``SolverCo
   in a nested ``[profile.base]`` table (any kind);
 - ``"constant"``: length [m], duration [s].
 
+An optional ``[equaliser]`` table holds the fields of ``Equaliser`` (a tension equaliser,
+``HoistParams.equaliser``, docs/equaliser.md): stroke [m], area [m^2], damping [N s/m],
+piston_mass [kg] (scalars or one value per rope), circuit_stiffness [N/m]; without it the
+attachments are rigid (the paper).
+
 The same nested dictionary is stored as ``meta`` in every output (the profile as its
 ``to_dict()``: a CSV's samples are stored, not its path), so a run can be repeated from its
 own output (``jaxhoist simulate --from run.npz``).
@@ -29,6 +34,8 @@ from pathlib import Path
 from . import limits
 from .casefile_toml import ALTERNATIVE_MARK, EXAMPLE_PROFILES, to_toml
 from .deviation import DriveDeviation
+from .equaliser import FIELDS as EQUALISER_FIELDS
+from .equaliser import Equaliser
 from .io import load_npz_meta
 from .motion import DIRECTIONS, TrapezoidalProfile, profile_from_dict, profile_kinds
 from .params import ROPE_FIELDS, SCALAR_FIELDS, HoistParams
@@ -38,6 +45,7 @@ from .solver import SolverConfig
 __all__ = [
     "ALTERNATIVE_MARK",
     "EXAMPLE_PROFILES",
+    "OPTIONAL_TABLES",
     "PROFILE_KEYS",
     "TABLES",
     "CaseError",
@@ -52,6 +60,8 @@ __all__ = [
 ]
 
 TABLES = ("params", "profile", "deviation", "solver")
+#: Tables a case may have: ``[equaliser]`` (absent: rigid attachments).
+OPTIONAL_TABLES = ("equaliser",)
 #: Deepest nesting of ``[profile.base]`` tables (an emergency stop of an emergency stop ...).
 MAX_PROFILE_DEPTH = 4
 PROFILE_KEYS = {
@@ -194,10 +204,10 @@ def check(case, source: str = "case") -> dict:
     """
     if not isinstance(case, dict):
         raise CaseError(f"{source}: a case must be a table of tables ({', '.join(TABLES)}), got {type(case).__name__}")
-    allowed = {"params": _PARAM_KEYS, "deviation": _DEV_KEYS, "solver": _SOLVER_KEYS}
+    allowed = {"params": _PARAM_KEYS, "deviation": _DEV_KEYS, "solver": _SOLVER_KEYS, "equaliser": EQUALISER_FIELDS}
     for table, body in case.items():
-        if table not in TABLES:
-            raise CaseError(f"{source}: unknown table [{table}] (allowed: {', '.join(TABLES)})")
+        if table not in TABLES + OPTIONAL_TABLES:
+            raise CaseError(f"{source}: unknown table [{table}] (allowed: {', '.join(TABLES + OPTIONAL_TABLES)})")
         if not isinstance(body, dict):
             raise CaseError(f"{source}: {table} must be a table, got {type(body).__name__}")
         if table == "profile":
@@ -285,7 +295,8 @@ def build_profile(d: Mapping, where: str = "profile"):
 
 
 def build(case: Mapping, check_limits: bool = True, labels: Mapping[str, str] | None = None):
-    """(params, profile, deviation, solver) from a complete case dictionary.
+    """(params, profile, deviation, solver) from a complete case dictionary (an ``[equaliser]``
+    table, when present and not empty, becomes ``params.equaliser``).
 
     Args:
         case: the case (see the module docstring).
@@ -305,6 +316,8 @@ def build(case: Mapping, check_limits: bool = True, labels: Mapping[str, str] | 
         raise CaseError(f"incomplete case: no [{'], ['.join(missing)}] table")
     try:
         p = dict(case["params"])
+        if case.get("equaliser"):
+            p["equaliser"] = Equaliser(**case["equaliser"])
         params = HoistParams(n_ropes=p.pop("n_ropes", 2), **p)
         dev = DriveDeviation(**case["deviation"])
         solver = SolverConfig(**case["solver"])

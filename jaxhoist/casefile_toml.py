@@ -50,6 +50,11 @@ _UNITS = {
     "xi": "-",
     "dt": "s",
     "t_end": "s",
+    "stroke": "m",
+    "area": "m^2",
+    "damping": "N s/m",
+    "piston_mass": "kg",
+    "circuit_stiffness": "N/m",
 }
 _NOTES = {
     "direction": '"lower" (l0 -> l_max) or "hoist" (l_max -> l0)',
@@ -58,6 +63,9 @@ _NOTES = {
     "t_trip": "trip detected",
     "deceleration": "braking, against the travel",
     "delay": "brake dead time: it acts at t_trip + delay",
+    "stroke": "half-stroke: the end stops at y = +-stroke",
+    "damping": "on each piston's velocity",
+    "circuit_stiffness": "oil stiffness; omitted = incompressible",
 }
 
 
@@ -133,10 +141,12 @@ def to_toml(case: Mapping, alternatives: bool = False) -> str:
         "params": "Ropes (one value per rope in lists), conveyance, guides and drum (Table 1)",
         "profile": 'kind = "trapezoidal", "s-curve", "tabulated", "emergency-stop" or "constant"',
         "deviation": "e_i = kappa_s R sin(lobes (l - l0) / R + alpha) + xi (l - l0), per rope (eq. 25)",
+        "equaliser": "Tension equaliser (Equaliser, docs/equaliser.md): scalars or one value per rope; "
+        "no table = rigid attachments",
         "solver": "Static solver choices (SolverConfig); t_end omitted = the whole profile",
     }
     lines = ["# jaxhoist case file (SI units). Edit and run: jaxhoist simulate --config case.toml --out run.npz", ""]
-    for table in ("params", "profile", "deviation", "solver"):
+    for table in ("params", "profile", "deviation", "equaliser", "solver"):
         if table in case:
             lines += [f"# {head[table]}", *_table_lines(table, case[table])]
             if table == "profile" and alternatives:

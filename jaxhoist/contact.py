@@ -94,7 +94,11 @@ def smooth_step(params, cfg: SolverConfig, G, system, rows: ConstraintRows, leng
     def newton(g_j, _):
         kappa = contact_force(params, cfg, length, g_j) * beta * dt**2 / delta
         w = jnp.concatenate([one, one, kappa / (1 + kappa), one])
-        blended = rows._replace(b=rows.b.at[att].set(g_j + delta), weights=w, compliance=jnp.ones(4 * k))
+        comp = jnp.ones(4 * k)
+        if rows.G.shape[0] > 4 * k:  # an equaliser's rows keep their weights and compliances
+            w = jnp.concatenate([w, rows.weights[4 * k :]])
+            comp = jnp.concatenate([comp, rows.compliance[4 * k :]])
+        blended = rows._replace(b=rows.b.at[att].set(g_j + delta), weights=w, compliance=comp)
         A, lam = step_acceleration(system, blended, Qp, Vp, dt, beta, gamma, fac, load)
         return g_p + beta * dt**2 * (G @ A)[att], (A, lam)
 
@@ -107,6 +111,7 @@ def smooth_contact_system(params, cfg: SolverConfig, G, system, Q, length, mask)
 
     Returns ``(system with F + G_att^T lambda(gap), weights (4k,))``; the attachment rows are
     then removed (weight 0). Other modes: the system unchanged and the mask's row weights.
+    (An equaliser's rows are not included: the caller appends their weights.)
     """
     if cfg.slack != "smooth":
         return system, row_weights(mask)

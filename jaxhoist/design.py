@@ -7,6 +7,10 @@ that with tight ropes the model is *linear* in the drive deviation: e_i(t) is li
 (xi_i, kappa_i cos alpha_i, kappa_i sin alpha_i), so the tension history of any drum sample is
 an exact superposition of 3k + 1 simulated basis responses; the sampled 95th percentile is
 then optimised with optax and verified by re-simulating a fresh sample.
+
+With a tension equaliser (``params.equaliser``, docs/equaliser.md) both work on the
+equalised hoist's imbalance; ``allocate_tolerances`` then also requires each drum to stay
+within the stroke (`jaxhoist.stroke_design.max_stroke_xi` sizes xi against the stroke alone).
 """
 
 from __future__ import annotations
@@ -19,12 +23,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from . import equaliser as eqm
 from . import metrics
 from .batch import sweep
 from .deviation import DriveDeviation
 from .driver import simulate
 from .motion import TrapezoidalProfile
 from .params import HoistParams
+from .roots import largest_feasible
 from .solver import SolverConfig
 
 #: Default solver settings for design: paper discretisation, ropes tight ("off"), records every 10 ms.
@@ -70,10 +76,11 @@ def max_tolerable_xi(
 ) -> XiTolerance:
     """Largest xi (rope 2) whose peak tension imbalance stays within ``limit`` [-].
 
-    Safeguarded Newton on f(xi) = smooth imbalance(xi) - limit: Newton steps from exact
-    derivatives (``jax.jvp`` through the simulation), kept inside a bracket [lo, hi] with
-    f(lo) <= 0 < f(hi) and replaced by bisection when they leave it. Stops when the bracket
-    or the step is below ``rtol`` relative, or |f| < rtol * limit.
+    Safeguarded Newton on f(xi) = smooth imbalance(xi) - limit (`jaxhoist.roots.largest_feasible`):
+    Newton steps from exact derivatives (``jax.jvp`` through the simulation), kept inside a
+    bracket [lo, hi] with f(lo) <= 0 < f(hi) and replaced by bisection when they leave it.
+    Stops when the bracket or the step is below ``rtol`` relative, or |f| < rtol * limit.
+    With an equaliser (``params.equaliser``) the imbalance is that of the equalised hoist.
     """
     if not (isinstance(limit, (int, float)) and 0 < limit < 1):
         raise ValueError(f"limit = {limit!r} must be a fraction in (0, 1), e.g. 0.10 for 10 %")
@@ -85,57 +92,35 @@ def max_tolerable_xi(
         res = simulate(params, profile, radius_error_deviation(xi, kappa_s, k), config)
         return metrics.tension_imbalance(res, smooth=True, settle=settle) - limit
 
-    def value_and_slope(xi):
-        val, slope = jax.jvp(f, (jnp.float64(xi),), (jnp.float64(1.0),))
-        return float(val), float(slope)
-
-    f0, s0 = value_and_slope(0.0)
-    history = [(0.0, f0 + limit)]
-    if f0 > 0:
+    root = largest_feasible(f, xi_max, rtol, max_iter, limit)
+    history = [(x, v + limit) for x, v in root.history]
+    at_zero = root.f0 + limit
+    if root.status == "infeasible":
         return XiTolerance(
             None,
             False,
-            f0 + limit,
+            at_zero,
             1,
             history,
-            f"even xi = 0 gives a peak imbalance of {100 * (f0 + limit):.1f} % > {100 * limit:.1f} %: "
+            f"even xi = 0 gives a peak imbalance of {100 * at_zero:.1f} % > {100 * limit:.1f} %: "
             "the out-of-roundness alone violates the limit; allocate tolerances jointly "
             "(jaxhoist.design.allocate_tolerances)",
         )
-    lo, hi = 0.0, None
-    xi, fx, sx = 0.0, f0, s0
-    for it in range(1, max_iter + 1):
-        step_ok = sx > 0
-        cand = xi - fx / sx if step_ok else None
-        if hi is None:
-            cand = cand if (cand is not None and 0 < cand <= xi_max) else (2 * xi if xi > 0 else xi_max / 100)
-            cand = min(cand, xi_max)
-        elif cand is None or not (lo < cand < hi):
-            cand = 0.5 * (lo + hi)
-        prev, xi = xi, cand
-        fx, sx = value_and_slope(xi)
-        history.append((xi, fx + limit))
-        if fx <= 0:
-            lo = xi
-        else:
-            hi = xi
-        if hi is None and xi >= xi_max and fx <= 0:
-            return XiTolerance(
-                xi_max,
-                True,
-                f0 + limit,
-                it,
-                history,
-                f"the imbalance stays below {100 * limit:.1f} % up to xi_max = {xi_max:g}",
-            )
-        width = (hi - lo) if hi is not None else math.inf
-        if abs(fx) < rtol * limit or width < rtol * max(xi, 1e-12) or abs(xi - prev) < rtol * max(xi, 1e-12):
-            break
+    if root.status == "x_max":
+        return XiTolerance(
+            xi_max,
+            True,
+            at_zero,
+            root.iterations,
+            history,
+            f"the imbalance stays below {100 * limit:.1f} % up to xi_max = {xi_max:g}",
+        )
+    xi = root.x
     return XiTolerance(
-        float(xi),
+        xi,
         True,
-        f0 + limit,
-        it,
+        at_zero,
+        root.iterations,
         history,
         f"xi <= {xi:.4g} keeps the peak imbalance within {100 * limit:.1f} % "
         f"(radius error of {1e3 * xi * float(params.R):.2f} mm on R = {float(params.R):g} m)",
@@ -191,19 +176,22 @@ def _basis_deviations(k: int):
 
 
 def basis_responses(params=None, profile=None, config: SolverConfig = DESIGN_CONFIG, progress=False):
-    """Simulate the 3k + 1 basis responses (slack "off": exactly linear). Returns the Result."""
+    """Simulate the 3k + 1 basis responses (slack "off", an equaliser's stops out of reach:
+    exactly linear). Returns the Result."""
     params = HoistParams.paper() if params is None else params
     profile = TrapezoidalProfile() if profile is None else profile
-    return sweep(params, profile, _basis_deviations(params.n_ropes), config.replace(slack="off"), progress=progress)
+    devs = _basis_deviations(params.n_ropes)
+    return sweep(eqm.unlimited(params), profile, devs, config.replace(slack="off"), progress=progress)
 
 
-def superpose(basis, xi, kappa, alpha):
-    """Bottom tensions ``(S, steps, k)`` of drum samples from the basis responses (exact, tight).
+def superpose(basis, xi, kappa, alpha, field: str = "tension_bottom"):
+    """Bottom tensions ``(S, steps, k)`` [N] of drum samples from the basis responses (exact, tight).
 
     ``xi``, ``kappa``, ``alpha``: ``(S, k)``. e_i = kappa_i R sin(p + alpha_i) + xi_i s is linear in
-    (xi_i, kappa_i cos alpha_i, kappa_i sin alpha_i).
+    (xi_i, kappa_i cos alpha_i, kappa_i sin alpha_i). ``field``: any linear output of the
+    basis ``(3k + 1, steps, k)``, e.g. "equaliser_stroke" [m] (the stops out of reach).
     """
-    T = basis.tension_bottom  # (3k+1, steps, k)
+    T = getattr(basis, field)  # (3k+1, steps, k)
     k = xi.shape[-1]
     T0 = T[0]
     dxi, dc, ds = T[1 : k + 1] - T0, T[k + 1 : 2 * k + 1] - T0, T[2 * k + 1 :] - T0
@@ -227,8 +215,14 @@ def uniform_draws(key, samples: int, k: int):
     )
 
 
-def sample_p95(basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, q=0.95, rank=None):
+def sample_p95(
+    basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, q=0.95, rank=None, stroke=None, limit=None
+):
     """95th percentile of the imbalance over reparameterised drum draws (differentiable).
+
+    With ``stroke`` [m] (an equaliser's) and ``limit`` [-], each drum's value is the larger of
+    its imbalance and limit x peak_t,i |y_i| / stroke: the percentile is within ``limit`` when
+    the drums meet the imbalance limit and stay within the stroke.
 
     Args:
         basis: `basis_responses`. t_xi, t_kappa: Tolerances [-]. draws: `uniform_draws`.
@@ -236,6 +230,7 @@ def sample_p95(basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, 
         q: The quantile.
         rank: When given, return the ``rank``-th smallest imbalance instead of the sample
             quantile (an order-statistics bound, `bound_rank`).
+        stroke, limit: See above (both or neither).
 
     Returns:
         ``(quantile or bound, imbalances (S,))``.
@@ -244,6 +239,9 @@ def sample_p95(basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, 
     T = superpose(basis, t_xi * u, t_kappa * v, alpha)
     t = jnp.broadcast_to(basis.t[0], T.shape[:2])
     imb = metrics.tension_imbalance(_Tension(t, T), smooth=smooth, settle=settle)
+    if stroke is not None:
+        y = superpose(basis, t_xi * u, t_kappa * v, alpha, "equaliser_stroke")
+        imb = jnp.maximum(imb, limit * jnp.max(jnp.abs(y), axis=(-2, -1)) / stroke)
     if rank is not None:
         return jnp.sort(imb)[rank - 1], imb
     return jnp.quantile(imb, q), imb
@@ -303,6 +301,11 @@ def allocate_tolerances(
     full model (hard slack) and reports their P95 and the superposition error; the P95 of a
     fresh sample 16x the design size (superposed: exact while the ropes stay tight) is reported
     as ``fresh_p95``.
+
+    With an equaliser (``params.equaliser``) each drum's value is the larger of its imbalance
+    and limit x peak |y_i| / stroke (the smallest stroke; `sample_p95`): the allocation keeps
+    the drums within the imbalance limit and within the stroke. The basis runs without stops
+    (linear); the verification runs the full model, where a drum at a stop scores ``limit``.
     """
     if not (isinstance(limit, (int, float)) and 0 < limit < 1):
         raise ValueError(f"limit = {limit!r} must be a fraction in (0, 1)")
@@ -319,13 +322,15 @@ def allocate_tolerances(
     k = params.n_ropes
     basis = basis_responses(params, profile, config, progress=progress)
     draws = uniform_draws(jax.random.PRNGKey(seed), samples, k)
+    # With an equaliser each drum must also stay within the (smallest) stroke.
+    within = {} if params.equaliser is None else {"stroke": float(jnp.min(params.equaliser.stroke)), "limit": limit}
 
     def p95(log_t):  # the constrained value: the sample P95 or its upper confidence bound
-        return sample_p95(basis, jnp.exp(log_t[0]), jnp.exp(log_t[1]), draws, settle, rank=rank)[0]
+        return sample_p95(basis, jnp.exp(log_t[0]), jnp.exp(log_t[1]), draws, settle, rank=rank, **within)[0]
 
     # Start from tolerances that put each alone at half the limit (linear scaling).
-    g_xi = float(sample_p95(basis, 1e-4, 1e-12, draws, settle, rank=rank)[0]) / 1e-4
-    g_ka = float(sample_p95(basis, 1e-12, 1e-4, draws, settle, rank=rank)[0]) / 1e-4
+    g_xi = float(sample_p95(basis, 1e-4, 1e-12, draws, settle, rank=rank, **within)[0]) / 1e-4
+    g_ka = float(sample_p95(basis, 1e-12, 1e-4, draws, settle, rank=rank, **within)[0]) / 1e-4
     log_t = jnp.log(jnp.array([0.5 * limit / g_xi, 0.5 * limit / g_ka]))
     cost = lambda lt: c_xi / jnp.exp(lt[0]) + c_kappa / jnp.exp(lt[1])
     cost0 = float(cost(log_t))
@@ -362,9 +367,9 @@ def allocate_tolerances(
     log_t = log_t + lo
     t_xi, t_kappa = (float(x) for x in jnp.exp(log_t))
     bound = float(p95(log_t))
-    p = float(sample_p95(basis, t_xi, t_kappa, draws, settle)[0])
+    p = float(sample_p95(basis, t_xi, t_kappa, draws, settle, **within)[0])
     fresh = uniform_draws(jax.random.PRNGKey(seed + 2), 16 * samples, k)
-    fresh_p95 = float(sample_p95(basis, t_xi, t_kappa, fresh, settle, smooth=False)[0])
+    fresh_p95 = float(sample_p95(basis, t_xi, t_kappa, fresh, settle, smooth=False, **within)[0])
     v_p95 = v_err = None
     if verify:
         vd = uniform_draws(jax.random.PRNGKey(seed + 1), verify, k)
@@ -377,7 +382,9 @@ def allocate_tolerances(
         )
         res = sweep(params, profile, devs, config.replace(slack="hard"), progress=progress)
         imb_sim = np.asarray(metrics.tension_imbalance(res, settle=settle))
-        imb_sup = np.asarray(sample_p95(basis, t_xi, t_kappa, vd, settle, smooth=False)[1])
+        if within:  # the full model's stops cap |y| at the stroke: a drum that reaches one scores limit
+            imb_sim = np.maximum(imb_sim, limit * np.asarray(eqm.peak_stroke(res)) / within["stroke"])
+        imb_sup = np.asarray(sample_p95(basis, t_xi, t_kappa, vd, settle, smooth=False, **within)[1])
         v_p95 = float(np.quantile(imb_sim, 0.95))
         v_err = float(np.abs(imb_sim - imb_sup).max())
     return ToleranceAllocation(

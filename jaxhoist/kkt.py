@@ -2,7 +2,8 @@
 
 The blended system is ``A x - G^T lam = rhs``, ``w (G x - b) + (1 - w) c lam = 0`` with the
 rows of :class:`jaxhoist.constraints.ConstraintRows`. The structured solve exploits that ropes
-are coupled to each other and to the "small" DOFs (the conveyance's 3 today) only through the
+are coupled to each other and to the "small" DOFs (the conveyance's 3, and an equaliser's k
+pistons after them) only through the
 constraints. It is split in two:
 
 - :func:`factor` depends on the matrix ``A`` only (parameters, l, v, a, dt): the per-rope
@@ -22,12 +23,21 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .assembly import Blocks
 from .constraints import ConstraintRows
-from .tridiagonal import CyclicFactor, Level, block_tridiagonal_solve, cyclic_factor, cyclic_solve, gauss_jordan
+from .tridiagonal import (
+    CyclicFactor,
+    Level,
+    block_tridiagonal_solve,
+    cyclic_factor,
+    cyclic_solve,
+    gauss_jordan,
+    solve_pivoted,
+)
 
 __all__ = [
     "DENSE_ROPE_MAX",
@@ -65,7 +75,8 @@ class KKTFactor(NamedTuple):
             ``(k, n, 4, 2)`` [m/N, rad/(N m)].
         T0: Columns of the upper node in the rope's first block ``(k, 4, 2)``.
         R0: Rows of the upper node over element 0's nodes ``(k, 2, 6)`` (node-major).
-        small: The block of the small DOFs ``(m, m)`` (conveyance: m = 3).
+        small: The block of the small DOFs ``(m, m)`` (conveyance: m = 3; 3 + k with an
+            equaliser's pistons).
     """
 
     rope: CyclicFactor | None
@@ -191,9 +202,12 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
     2. eliminate each rope's two attachment/torsion multipliers (2x2 blocks, closed form):
        ``mu_i = (W_i S_i + (1 - W_i) C_i)^-1 W_i (r_i - y_i - H_i x_s)``, S_i the lower-end
        response, H_i the rows' small-DOF columns (read from G);
-    3. solve the small Schur system on the small DOFs x_s, bordered by the extra rows
-       (beyond 4k, touching only small DOFs), by Gauss-Jordan: with a mass (or the ropes'
-       end stiffness) on the small diagonal its leading minors are safely non-zero;
+    3. solve the small Schur system on the small DOFs x_s by Gauss-Jordan: with a mass (or the
+       ropes' end stiffness) on the small diagonal its leading minors are safely non-zero.
+       Bordered by extra rows (beyond 4k, touching only small DOFs: an equaliser's volume and
+       stop rows) it is solved by elimination with partial pivoting instead: its Schur block
+       alone may be singular (pistons without stiffness in a static solve), the bordered
+       system is not;
     4. back-substitute; the upper-end reactions follow from the eliminated rows.
 
     Args:
@@ -232,7 +246,13 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
         Ge, we, ce, be = G[4 * k :, k * P :], w[4 * k :], c[4 * k :], r[4 * k :]
         top = jnp.concatenate([schur, -Ge.T], axis=1)
         bottom = jnp.concatenate([we[:, None] * Ge, jnp.diag((1.0 - we) * ce)], axis=1)
-        z = gauss_jordan(jnp.concatenate([top, bottom], axis=0), jnp.concatenate([rhs_s, we * be])[:, None])[:, 0]
+        bordered = jnp.concatenate([top, bottom], axis=0)
+        # Equilibrate each border row and column to the Schur block's scale, so that partial
+        # pivoting compares like with like (the solution does not depend on the scaling).
+        scale = jax.lax.stop_gradient(jnp.max(jnp.abs(schur)) / jnp.maximum(jnp.max(jnp.abs(Ge), axis=1), 1e-300))
+        d = jnp.concatenate([jnp.ones(m), scale])
+        rhs_b = jnp.concatenate([rhs_s, we * be]) * d
+        z = solve_pivoted(bordered * d[:, None] * d[None, :], rhs_b[:, None])[:, 0] * d
         xs, lam_extra = z[:m], z[m:]
     else:
         xs, lam_extra = gauss_jordan(schur, rhs_s[:, None])[:, 0], jnp.zeros((0,), rhs_dyn.dtype)
@@ -291,10 +311,11 @@ def project(M, G, weights, x, target):
     Args:
         M: Mass matrix: dense ``(D, D)``, ``Blocks`` or its :class:`KKTFactor` (structured:
             upper-end rows must then have weight 1).
-        G: ``(4k, D)``. weights: ``(4k,)`` 0/1. x: ``(D,)``. target: ``(4k,)``.
+        G: ``(r, D)`` (r = 4k, or 5k + 1 with an equaliser's rows). weights: ``(r,)`` 0/1.
+        x: ``(D,)``. target: ``(r,)``.
 
     Returns:
-        ``(x+, impulses)``: ``(D,)`` and ``(4k,)``.
+        ``(x+, impulses)``: ``(D,)`` and ``(r,)``.
     """
     rows = ConstraintRows(G, target - G @ x, weights, jnp.ones_like(weights))
     dx, mu = solve_kkt(M, jnp.zeros_like(x), rows)

@@ -12,6 +12,7 @@ import numpy as np
 
 from . import constraints as cons
 from .assembly import Layout, assemble
+from .equaliser import volume_compliance
 
 
 class Modes(NamedTuple):
@@ -19,6 +20,23 @@ class Modes(NamedTuple):
 
     freq_hz: jnp.ndarray
     shapes: jnp.ndarray
+
+
+def _layout(params, n_elements: int) -> Layout:
+    return Layout(params.n_ropes, n_elements, 0 if params.equaliser is None else params.n_ropes)
+
+
+def _constraints_and_stiffness(params, layout: Layout, K):
+    """The frozen system's exact rows and its stiffness: with an equaliser, its pistons free of
+    their stops, the volume row exact (incompressible) or a spring G_v^T G_v / c_v in K."""
+    G = cons.matrix(params, layout)
+    if params.equaliser is None:
+        return G, K
+    k = params.n_ropes
+    c_v = volume_compliance(params)
+    if c_v is None:
+        return G[: 4 * k + 1], K
+    return G[: 4 * k], K + jnp.outer(G[4 * k], G[4 * k]) / c_v
 
 
 def _null_space(G):
@@ -32,13 +50,15 @@ def modes(params, length, n_elements: int = 5) -> Modes:
     """All undamped modes of the frozen hoist at rope length ``length`` [m], every rope tight.
 
     Eliminates the constraints with a null-space basis Z of G, then solves the symmetric
-    generalized problem Z^T K Z y = w^2 Z^T M Z y by Cholesky reduction.
+    generalized problem Z^T K Z y = w^2 Z^T M Z y by Cholesky reduction. With an equaliser its
+    pistons are DOFs (free of their stops; undamped like everything here).
     """
-    layout = Layout(params.n_ropes, n_elements)
+    layout = _layout(params, n_elements)
     sys_ = assemble(params, length, 0.0, 0.0, n_elements)
-    Z = _null_space(cons.matrix(params, layout))
+    G, K = _constraints_and_stiffness(params, layout, sys_.K.dense())
+    Z = _null_space(G)
     Mr = Z.T @ sys_.M.dense() @ Z
-    Kr = Z.T @ sys_.K.dense() @ Z
+    Kr = Z.T @ K @ Z
     Kr = 0.5 * (Kr + Kr.T)  # exactly symmetric at v = 0; remove round-off asymmetry
     L = jnp.linalg.cholesky(Mr)
     Linv = jax.scipy.linalg.solve_triangular(L, jnp.eye(L.shape[0]), lower=True)
@@ -80,9 +100,10 @@ def mode_character(params, shapes, length, n_elements):
     """Kinetic-energy fractions (longitudinal, torsional, conveyance rotation) of each mode.
 
     ``shapes`` ``(D, m)``; returns ``(m, 3)``. Rope u DOFs and u_c count as longitudinal, rope
-    theta DOFs as torsional, theta_c and phi_c as conveyance rotation.
+    theta DOFs as torsional, theta_c and phi_c as conveyance rotation (an equaliser's pistons:
+    longitudinal).
     """
-    lay = Layout(params.n_ropes, n_elements)
+    lay = _layout(params, n_elements)
     M = assemble(params, length, 0.0, 0.0, n_elements).M.dense()
     D = lay.size
     groups = np.zeros((3, D))
@@ -91,6 +112,7 @@ def mode_character(params, shapes, length, n_elements):
         groups[1, lay.theta(i, np.arange(lay.nodes))] = 1
     c = lay.conveyance
     groups[0, c] = 1
+    groups[0, c + 3 :] = 1  # pistons
     groups[2, c + 1 : c + 3] = 1
     g = jnp.asarray(groups)
     # Energy of each group with the group's block of M (cross terms between groups dropped).

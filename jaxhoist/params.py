@@ -5,6 +5,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ._pytree import Leaf, as_float, broadcast_rope, check, pytree_dataclass, set_field, static_field
+from .equaliser import Equaliser
+from .equaliser import check_values as check_equaliser
 
 #: Rope fields: one value per rope, stored as ``(k,)`` float64 arrays.
 ROPE_FIELDS = ("rho", "J", "Qa", "Qb", "Qc", "Qd", "zeta_u", "zeta_th")
@@ -53,6 +55,10 @@ class HoistParams:
       None, the default: not given, and no rule or metric invents one).
     ``n_ropes`` (k) is static. Rope i is attached at s_i d from the conveyance centre,
     s_i = (k + 1)/2 - i (docs/model.md).
+    ``equaliser``: None (the default: rigid attachments, the paper's model) or a
+      :class:`jaxhoist.Equaliser` (hydraulic tension-equalising cylinders between the rope
+      ends and the conveyance, docs/equaliser.md); its per-cylinder fields are broadcast to
+      ``(k,)``. Whether it is None is static structure (no extra DOFs without one).
     """
 
     rho: Leaf
@@ -75,6 +81,7 @@ class HoistParams:
     g: Leaf = 9.81
     breaking_force: Leaf | None = None
     n_ropes: int = static_field(default=2)
+    equaliser: Equaliser | None = None
 
     def __post_init__(self):
         k = self.n_ropes
@@ -89,6 +96,10 @@ class HoistParams:
             if value.ndim != 0:
                 raise ValueError(f"{name} has shape {tuple(value.shape)}; it must be a scalar")
             set_field(self, name, value)
+        if self.equaliser is not None:
+            if not isinstance(self.equaliser, Equaliser):
+                raise TypeError(f"equaliser must be None or a jaxhoist.Equaliser, got {type(self.equaliser).__name__}")
+            set_field(self, "equaliser", self.equaliser.for_cylinders(k))
         check_values(self)
 
     @classmethod
@@ -139,6 +150,8 @@ class HoistParams:
         if self.breaking_force is not None:
             out["breaking_force"] = [float(x) for x in self.breaking_force]
         out["n_ropes"] = self.n_ropes
+        if self.equaliser is not None:
+            out["equaliser"] = self.equaliser.to_dict()
         return out
 
 
@@ -166,3 +179,5 @@ def check_values(params: HoistParams) -> None:
         "> 0 (the symmetric stiffness of eq. (3) must be positive definite)",
         lambda x: x > 0,
     )
+    if p.equaliser is not None:
+        check_equaliser(p.equaliser)

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 
 from .constraints import rhs, row_weights
 from .elements import shape
+from .equaliser import extra_residual
 from .result import DIVERGENCE_FACTOR, Result
 
 # How record="mean" reduces each Result field over an interval (all others: the mean).
@@ -38,7 +39,7 @@ def record(params, cfg, layout, G, state, t, length, e) -> Result:
 
     Args:
         params: Hoist parameters. cfg: Solver configuration. layout: DOF layout.
-        G: Constraint matrix ``(4k, D)``.
+        G: Constraint matrix ``(r, D)`` (r = 4k, or 5k + 1 with an equaliser).
         state: A `jaxhoist.stepping.State`.
         t: Time [s]; length: l(t) [m]; e: upper-end deviation ``(k,)`` [m] at t.
 
@@ -50,7 +51,13 @@ def record(params, cfg, layout, G, state, t, length, e) -> Result:
     c = layout.conveyance
     # Smooth contact rows are compliant by design: only exact rows count.
     w = row_weights(jnp.zeros_like(state.mask) if cfg.slack == "smooth" else state.mask)
-    resid = jnp.max(jnp.where(w > 0.5, jnp.abs(G @ state.Q - rhs(e)), 0.0))
+    if params.equaliser is None:
+        resid = jnp.max(jnp.where(w > 0.5, jnp.abs(G @ state.Q - rhs(e)), 0.0))
+        stroke = None
+    else:
+        resid = jnp.max(jnp.where(w > 0.5, jnp.abs(G[: 4 * k] @ state.Q - rhs(e)), 0.0))
+        resid = jnp.maximum(resid, extra_residual(params, G, state.Q, state.stop))
+        stroke = state.Q[layout.piston(jnp.arange(k))]
     finite = jnp.all(jnp.isfinite(jnp.concatenate([state.Q, state.V, state.A, state.lam])))
     bound = DIVERGENCE_FACTOR * (params.static_tension + jnp.max(params.rho) * params.g * length)
     within = jnp.all(jnp.abs(T_b) < bound) & jnp.all(jnp.abs(state.lam[:k]) < bound)
@@ -68,6 +75,7 @@ def record(params, cfg, layout, G, state, t, length, e) -> Result:
         deviation=e,
         constraint_residual=resid,
         valid=finite & within,
+        equaliser_stroke=stroke,
     )
 
 
@@ -76,7 +84,7 @@ def interval_start(shapes: Result) -> Result:
     start = {"any": False, "all": True}
     return Result(
         **{
-            name: jnp.full(x.shape, start.get(INTERVAL_RULES.get(name, ""), 0), x.dtype)
+            name: None if x is None else jnp.full(x.shape, start.get(INTERVAL_RULES.get(name, ""), 0), x.dtype)
             for name, x in shapes._asdict().items()
         }
     )
@@ -92,7 +100,7 @@ def accumulate(acc: Result, rec: Result) -> Result:
     }
     return Result(
         **{
-            name: ops.get(INTERVAL_RULES.get(name, ""), jnp.add)(a, r)
+            name: None if a is None else ops.get(INTERVAL_RULES.get(name, ""), jnp.add)(a, r)
             for name, a, r in zip(Result._fields, acc, rec, strict=True)
         }
     )
@@ -101,5 +109,8 @@ def accumulate(acc: Result, rec: Result) -> Result:
 def reduce_interval(acc: Result, steps: int) -> Result:
     """Divide the summed fields by the number of steps of the interval."""
     return Result(
-        **{name: a if name in INTERVAL_RULES else a / steps for name, a in zip(Result._fields, acc, strict=True)}
+        **{
+            name: a if (name in INTERVAL_RULES or a is None) else a / steps
+            for name, a in zip(Result._fields, acc, strict=True)
+        }
     )

@@ -36,6 +36,10 @@ class Result(NamedTuple):
         constraint_residual: ``(steps,)`` max |G Q - b| over the exact rows [m or rad].
         valid: ``(steps,)`` bool: the state is finite and every tension within
             ``DIVERGENCE_FACTOR`` x the largest static tension; see `status`.
+        equaliser_stroke: ``(steps, k)`` displacement y_i of each equaliser cylinder [m]
+            (the rope end below its rigid attachment point; +-stroke at the end stops), or None
+            without an equaliser. See `jaxhoist.equaliser.stroke_reserve` and
+            `jaxhoist.equaliser.first_stop_time`.
     """
 
     t: jnp.ndarray
@@ -51,6 +55,7 @@ class Result(NamedTuple):
     deviation: jnp.ndarray
     constraint_residual: jnp.ndarray
     valid: jnp.ndarray
+    equaliser_stroke: jnp.ndarray | None = None
 
     @property
     def status(self) -> jnp.ndarray:
@@ -113,6 +118,7 @@ DIFFERENTIABLE_FIELDS = (
     "mask",
     "deviation",
     "constraint_residual",
+    "equaliser_stroke",
 )
 
 
@@ -138,4 +144,10 @@ def guard_gradients(res: Result) -> Result:
     batch keeps its diagnostics (``status``, ``first_bad_time``).
     """
     ok = jnp.all(res.valid)
-    return res._replace(**{name: nan_tangent_unless(getattr(res, name), ok) for name in DIFFERENTIABLE_FIELDS})
+    return res._replace(
+        **{
+            name: nan_tangent_unless(getattr(res, name), ok)
+            for name in DIFFERENTIABLE_FIELDS
+            if getattr(res, name) is not None
+        }
+    )

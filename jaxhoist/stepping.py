@@ -6,6 +6,9 @@ re-attachment (docs/model.md, "Slack ropes") and a restart (consistent accelerat
 the mask changed or a(t) jumps. When a jump of a(t) falls strictly inside a grid step, the
 step is split at it: a shortened step lands on the jump, the integrator restarts there with
 the new acceleration, and a second sub-step returns to the grid, so off-grid jumps are exact.
+With a tension equaliser (docs/equaliser.md) the end stops of its cylinders switch like the
+slack mask: a stop that engages is a plastic impact (the same projection), and every change
+of the stop mask restarts the integrator.
 Time is not part of the state: it is passed in by the driver, so that under ``vmap`` all that
 depends on time alone (kinematics, matrices) stays unbatched when the designs share it.
 """
@@ -18,6 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from . import constraints as cons
+from . import equaliser as eqm
 from .assembly import Layout, System, assemble, integral_basis, load_matrix
 from .contact import new_mask, smooth_contact_system, smooth_step
 from .kkt import DENSE_ROPE_MAX, KKTFactor, factor, project, solve_kkt
@@ -46,10 +50,13 @@ class State(NamedTuple):
 
     Attributes:
         Q, V, A: Displacements, velocities, true accelerations ``(D,)``.
-        lam: Multipliers ``(4k,)`` [N, N m].
+        lam: Multipliers ``(4k,)`` [N, N m] (``(5k + 1,)`` with an equaliser: then the circuit
+            pressure [Pa] and the stop reactions [N]).
         mask: Attachment mask ``(k,)``.
         A_alg: Algorithmic acceleration of generalized-alpha ``(D,)`` (A for Newmark and
             after restarts).
+        stop: Equaliser stop mask ``(k,)`` in {-1, 0, +1} (cylinder i at its lower stop,
+            free, at its upper stop); None without an equaliser.
     """
 
     Q: jnp.ndarray
@@ -58,11 +65,13 @@ class State(NamedTuple):
     lam: jnp.ndarray
     mask: jnp.ndarray
     A_alg: jnp.ndarray
+    stop: jnp.ndarray | None = None
 
 
 class Frame(NamedTuple):
     """Everything time-dependent at one instant: l [m], the system, the rows' b, db/dt,
-    d2b/dt2 ``(4k,)``, the upper-end deviation e ``(k,)`` [m], the row compliances, and the
+    d2b/dt2 ``(4k,)`` (``(5k + 1,)`` with an equaliser, its stop targets 0: see
+    :func:`jaxhoist.constraints.state_targets`), the upper-end deviation e ``(k,)`` [m], the row compliances, and the
     :class:`jaxhoist.kkt.KKTFactor` of the step matrix M + gamma' dt C + beta' dt^2 K and, for
     short ropes (n <= ``kkt.DENSE_ROPE_MAX``), the dense [C | K] rope blocks of the load
     (:func:`jaxhoist.assembly.load_matrix`) (both None when not asked for). They depend on
@@ -97,7 +106,7 @@ class Plan(NamedTuple):
 
 
 class Context(NamedTuple):
-    """Per-run constants: DOF layout (static), constraint matrix G ``(4k, D)``, integral basis,
+    """Per-run constants: DOF layout (static), constraint matrix G ``(r, D)``, integral basis,
     the sorted jump times of a(t) ``(J,)`` [s], the name of the vmapped batch axis when the
     run is one design of a batch (static, or None), and whether the designs of that batch
     share the system matrices (static: parameters unbatched; the step factor then also holds
@@ -113,7 +122,7 @@ class Context(NamedTuple):
 
 def prepare(params, profile, dev, cfg: SolverConfig, batch_axis: str | None = None, shared: bool = False):
     """The run's :class:`Context` and the deviation broadcast to the ropes."""
-    layout = Layout(params.n_ropes, cfg.n_elements)
+    layout = Layout(params.n_ropes, cfg.n_elements, 0 if params.equaliser is None else params.n_ropes)
     jumps = jnp.sort(jnp.asarray(profile.jump_times, dtype=jnp.float64).reshape(-1))
     ctx = Context(layout, cons.matrix(params, layout), integral_basis(cfg.n_elements), jumps, batch_axis, shared)
     return ctx, dev.for_ropes(params.n_ropes)
@@ -144,10 +153,23 @@ def frame(params, profile, dev, cfg: SolverConfig, ctx: Context, t, dt, side: in
     k = params.n_ropes
     co = coefficients(cfg)
     comp = jnp.concatenate([jnp.ones(2 * k), compliance(stiff, dt, co.beta_eff), jnp.ones(k)])
+    b, db, ddb = cons.rhs(e), cons.rhs(de), cons.rhs(dde)
+    if params.equaliser is not None:
+        comp = jnp.concatenate([comp, eqm.extra_compliance(params, co.beta_eff * dt**2)])
+        zero = jnp.zeros(1 + k)
+        b = jnp.concatenate([b, eqm.extra_targets(params)])
+        db, ddb = jnp.concatenate([db, zero]), jnp.concatenate([ddb, zero])
     system = assemble(params, l, v, a, cfg.n_elements, ctx.basis, cfg.formulation)
     fac = factor(step_matrix(system, dt, co.beta_eff, co.gamma_eff), ctx.shared) if factored else None
     ck = load_matrix(system.C, system.K) if factored and DENSE_LOAD and cfg.n_elements <= DENSE_ROPE_MAX else None
-    return Frame(l, system, cons.rhs(e), cons.rhs(de), cons.rhs(dde), e, comp, fac, ck)
+    return Frame(l, system, b, db, ddb, e, comp, fac, ck)
+
+
+def state_rows(params, ctx: Context, fr: Frame, mask, stop) -> cons.ConstraintRows:
+    """The step's :class:`jaxhoist.constraints.ConstraintRows` for a state's masks."""
+    return cons.ConstraintRows(
+        ctx.G, cons.state_targets(params, fr.b, stop), cons.state_weights(params, mask, stop), fr.comp
+    )
 
 
 def jumps_at(profile, t):
@@ -180,13 +202,18 @@ def plans(params, profile, dev, cfg: SolverConfig, ctx: Context, i0, count: int)
     return pl._replace(frame=pl.frame._replace(factor=fac, ck=ck))
 
 
-def restart_accelerations(params, cfg: SolverConfig, ctx: Context, fr: Frame, Q, V, mask, dt, mass_factor=None):
+def restart_accelerations(
+    params, cfg: SolverConfig, ctx: Context, fr: Frame, Q, V, mask, dt, mass_factor=None, stop=None
+):
     """Accelerations and multipliers consistent with (Q, V) at the frame's instant.
 
     ``mass_factor``: the :class:`jaxhoist.kkt.KKTFactor` of the frame's M (None: formed here).
+    ``stop``: the equaliser's stop mask ``(k,)`` (None without an equaliser).
     """
     system, w = smooth_contact_system(params, cfg, ctx.G, fr.system, Q, fr.length, mask)
-    rows = cons.ConstraintRows(ctx.G, fr.b, w, fr.comp)
+    if stop is not None:
+        w = jnp.concatenate([w, eqm.extra_weights(params, stop)])
+    rows = cons.ConstraintRows(ctx.G, cons.state_targets(params, fr.b, stop), w, fr.comp)
     fac = factor(fr.system.M) if mass_factor is None else mass_factor
     return consistent_acceleration(system, rows, fr.ddb, Q, V, dt, coefficients(cfg).beta_eff, fac)
 
@@ -194,7 +221,7 @@ def restart_accelerations(params, cfg: SolverConfig, ctx: Context, fr: Frame, Q,
 def substep(
     params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, t1, dt, fr: Frame | None = None, jump=None
 ) -> State:
-    """One constrained step of length ``dt`` [s] ending at ``t1`` [s]: step, mask, impact, restart.
+    """One constrained step of length ``dt`` [s] ending at ``t1`` [s]: step, masks, impact, restart.
 
     ``fr``, ``jump``: the step's :class:`Frame` (left limit at ``t1``, factored) and whether
     a(t) jumps at ``t1``, when already computed (:class:`Plan`); None: computed here.
@@ -207,7 +234,7 @@ def substep(
     if jump is None:
         jump = jumps_at(profile, t1)
     Qp, Vp = alpha_predict(state.Q, state.V, state.A, state.A_alg, dt, co)
-    rows = cons.ConstraintRows(G, fr.b, cons.row_weights(state.mask), fr.comp)
+    rows = state_rows(params, ctx, fr, state.mask, state.stop)
     load = dynamic_load(fr.system, Vp, Qp, fr.ck)
     if cfg.slack == "smooth":
         A1, lam = smooth_step(params, cfg, G, fr.system, rows, fr.length, Qp, Vp, dt, fr.factor, load)
@@ -220,6 +247,17 @@ def substep(
     hard = cfg.slack == "hard"
     reattach = jnp.any(mask > state.mask) if hard else jnp.asarray(False)
     restart = jnp.any(mask != state.mask) | jump if hard else jump
+    stop = state.stop
+    if stop is not None:
+        # The equaliser's stop law, on the step's piston positions and the stop reactions over
+        # the step, (nu_n + nu_{n+1}) / 2: a constraint multiplier of the Newmark family can
+        # alternate at the Nyquist frequency (against the stiff smooth contact), its two-step
+        # mean does not. A stop's contact is a plastic impact; every change restarts.
+        k = params.n_ropes
+        nu = 0.5 * (state.lam[4 * k + 1 :] + lam[4 * k + 1 :])
+        stop = eqm.new_stops(params, Q1[ctx.layout.piston(jnp.arange(k))], state.stop, nu)
+        reattach = reattach | jnp.any((stop != 0.0) & (state.stop == 0.0))
+        restart = restart | jnp.any(stop != state.stop)
 
     def rare(_):
         # Re-attachments, slack changes, jumps of a(t): one branch, one factorisation of M
@@ -229,7 +267,7 @@ def substep(
         fr_r = frame(params, profile, dev, cfg, ctx, t1, dt, +1, factored=False)
         mass = factor(fr_r.system.M)
         Qr, Vr = Q1, V1
-        if hard:
+        if hard and stop is None:
             # Plastic impact at re-attachment: project positions and velocities onto the active
             # constraints with the mass metric (momentum-conserving).
             w1 = cons.row_weights(mask)
@@ -238,12 +276,20 @@ def substep(
                 jnp.stack([Q1, V1]), jnp.stack([fr_r.b, fr_r.db])
             )
             Qr, Vr = jnp.where(reattach, new[0], Q1), jnp.where(reattach, new[1], V1)
-        A_r, lam_r = restart_accelerations(params, cfg, ctx, fr_r, Qr, Vr, mask, dt, mass)
+        elif stop is not None:
+            # The same impact at re-attachment and at a stop's contact (exact rows only).
+            new = jax.vmap(lambda x, w, target: project(mass, G, w, x, target)[0])(
+                jnp.stack([Q1, V1]),
+                cons.impact_weights(params, mask, stop, cfg.slack == "smooth"),
+                jnp.stack([cons.state_targets(params, fr_r.b, stop), fr_r.db]),
+            )
+            Qr, Vr = jnp.where(reattach, new[0], Q1), jnp.where(reattach, new[1], V1)
+        A_r, lam_r = restart_accelerations(params, cfg, ctx, fr_r, Qr, Vr, mask, dt, mass, stop)
         # A restart resets the algorithmic acceleration too.
         return Qr, Vr, jnp.where(restart, A_r, A1), jnp.where(restart, A_r, A_alg1), jnp.where(restart, lam_r, lam)
 
     Q1, V1, A1, A_alg1, lam = jax.lax.cond(any_design(restart, ctx), rare, lambda _: (Q1, V1, A1, A_alg1, lam), None)
-    return State(Q1, V1, A1, lam, mask, A_alg1)
+    return State(Q1, V1, A1, lam, mask, A_alg1, stop)
 
 
 def step(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, i, pl: Plan | None = None) -> State:
@@ -302,17 +348,23 @@ def initial_state(params, profile, dev, cfg: SolverConfig, ctx: Context) -> Stat
     G = ctx.G
     k = params.n_ropes
     mask = jnp.ones((k,))
-    w = cons.row_weights(mask)
+    stop = None if params.equaliser is None else jnp.zeros((k,))  # every cylinder free
+    w = cons.state_weights(params, mask, stop)
+    w_exact = cons.state_weights(params, mask, stop, exact_only=True)
     fr = frame(params, profile, dev, cfg, ctx, 0.0, cfg.dt, +1, factored=False)
     D = ctx.layout.size
     M = factor(fr.system.M)
     if cfg.initial == "static":
-        # K(l0, v = 0, a = 0) Q = F(...) + G^T lambda with all constraints exact.
+        # K(l0, v = 0, a = 0) Q = F(...) + G^T lambda with all constraints exact (a compressible
+        # equaliser circuit: its volume row at the position-level compliance).
         l_start, _, _ = profile.kinematics(0.0)
         st = assemble(params, l_start, 0.0, 0.0, cfg.n_elements, ctx.basis, cfg.formulation)
-        Q, _ = solve_kkt(st.K, st.F, cons.ConstraintRows(G, fr.b, w, jnp.ones(4 * k)), refine=1)
+        comp = jnp.ones(4 * k)
+        if stop is not None:
+            comp = jnp.concatenate([comp, eqm.extra_compliance(params, 1.0)])
+        Q, _ = solve_kkt(st.K, st.F, cons.ConstraintRows(G, fr.b, w, comp), refine=1)
     else:
-        Q, _ = project(M, G, w, jnp.zeros(D), fr.b)
-    V, _ = project(M, G, w, jnp.zeros(D), fr.db)
-    A, lam = restart_accelerations(params, cfg, ctx, fr, Q, V, mask, cfg.dt, M)
-    return State(Q, V, A, lam, mask, A)
+        Q, _ = project(M, G, w_exact, jnp.zeros(D), fr.b)
+    V, _ = project(M, G, w_exact, jnp.zeros(D), fr.db)
+    A, lam = restart_accelerations(params, cfg, ctx, fr, Q, V, mask, cfg.dt, M, stop)
+    return State(Q, V, A, lam, mask, A, stop)

@@ -7,7 +7,6 @@ import time
 import jax
 import jax.numpy as jnp
 
-from . import constraints as cons
 from .assembly import assemble
 from .assembly import combine as combine_blocks
 from .deviation import DriveDeviation
@@ -16,7 +15,7 @@ from .kkt import solve_kkt
 from .newmark import alpha_predict
 from .params import HoistParams
 from .solver import SolverConfig, coefficients, is_int
-from .stepping import frame, prepare, sample, step
+from .stepping import frame, prepare, sample, state_rows, step
 
 
 def time_step(
@@ -72,8 +71,9 @@ def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: in
         M, C, K, F = fr.system
         Qp, Vp = alpha_predict(state.Q, state.V, state.A, state.A_alg, cfg.dt, co)
         Keff = combine_blocks((1.0, M), (co.gamma_eff * cfg.dt, C), (co.beta_eff * cfg.dt**2, K))
-        rhs_con = (fr.b - ctx.G @ Qp) / (co.beta_eff * cfg.dt**2)
-        return Keff, F - C @ Vp - K @ Qp, cons.ConstraintRows(ctx.G, rhs_con, cons.row_weights(state.mask), fr.comp)
+        rows = state_rows(params, ctx, fr, state.mask, state.stop)
+        rhs_con = (rows.b - ctx.G @ Qp) / (co.beta_eff * cfg.dt**2)
+        return Keff, F - C @ Vp - K @ Qp, rows._replace(b=rhs_con)
 
     def kkt_body(fixed, x):
         # Matrix and load are perturbed by eps * x: no factorisation is loop-invariant.

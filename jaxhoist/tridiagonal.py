@@ -106,6 +106,42 @@ def identity(s, batch, dtype=jnp.float64):
     return jnp.broadcast_to(jnp.eye(s, dtype=dtype).reshape((s, s) + (1,) * len(batch)), (s, s) + tuple(batch))
 
 
+def solve_pivoted(A, B):
+    """Solve ``A X = B`` for batches of small matrices by Gaussian elimination with partial
+    pivoting and back substitution (LU, as LAPACK's getrf/getrs, written out).
+
+    For bordered (saddle-point) systems whose leading minors may vanish, e.g. a Schur block
+    that is singular on its own and made regular by the border rows (an equaliser's pistons
+    at the static start: K has no stiffness on them, the volume row fixes them). Row swaps are
+    one-hot updates: elementwise, vectorised, no LAPACK. (Gauss-Jordan with pivoting loses
+    several digits on such systems; elimination plus back substitution does not.)
+
+    Args:
+        A: ``(..., s, s)`` non-singular. B: ``(..., s, r)``.
+
+    Returns:
+        X ``(..., s, r)``.
+    """
+    s = A.shape[-1]
+    M = jnp.concatenate([A, jnp.broadcast_to(B, A.shape[:-1] + B.shape[-1:])], axis=-1)
+    rows = jnp.arange(s)
+    for i in range(s):
+        col = jnp.where(rows >= i, jnp.abs(M[..., :, i]), -1.0)
+        p = jnp.argmax(col, axis=-1)  # (...,)
+        row_i = M[..., i, :]
+        row_p = jnp.take_along_axis(M, p[..., None, None], axis=-2)[..., 0, :]
+        at_i = (rows == i).astype(M.dtype)[:, None]
+        at_p = (rows == p[..., None]).astype(M.dtype)[..., :, None]
+        M = M + at_i * (row_p - row_i)[..., None, :] + at_p * (row_i - row_p)[..., None, :]
+        below = (rows > i).astype(M.dtype)[:, None]
+        M = M - below * (M[..., :, i : i + 1] / M[..., i : i + 1, i : i + 1]) * M[..., i : i + 1, :]
+    U, Y = M[..., :s], M[..., s:]
+    X = jnp.zeros_like(Y)
+    for i in range(s - 1, -1, -1):
+        X = X.at[..., i, :].set((Y[..., i, :] - jnp.sum(U[..., i, :, None] * X, axis=-2)) / U[..., i, i, None])
+    return X
+
+
 def inverse(A):
     """Inverse of batches of small matrices ``(s, s, *batch)`` (:func:`gauss_jordan`)."""
     return gauss_jordan(A, identity(A.shape[0], A.shape[2:], A.dtype))

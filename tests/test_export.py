@@ -1,6 +1,5 @@
 """CSV and xarray / netCDF export: exact round trips, units in the header and in the attributes."""
 
-import collections
 import importlib.util
 import io
 import json
@@ -82,8 +81,7 @@ def test_csv_without_units_buffer_and_writer(tmp_path):
 
 
 def test_csv_extra_field_and_errors(tmp_path):
-    Extended = collections.namedtuple("Extended", (*jh.Result._fields, "equaliser_stroke"))
-    res = _result(Extended, equaliser_stroke=np.linspace(0, 1, STEPS * K).reshape(STEPS, K))
+    res = _result(equaliser_stroke=np.linspace(0, 1, STEPS * K).reshape(STEPS, K))
     path = export.to_csv(res, tmp_path / "eq.csv")
     assert path.read_text().splitlines()[0].endswith(",valid,equaliser_stroke_1_m,equaliser_stroke_2_m")
     _same(res, export.from_csv(path))
@@ -118,7 +116,7 @@ def test_xarray_netcdf_round_trip(tmp_path):
         assert back[name].attrs["units"] == ds[name].attrs["units"], name
     np.testing.assert_array_equal(back.time.values, np.asarray(res.t))
     for name in res._fields:
-        if name != "t":
+        if name != "t" and getattr(res, name) is not None:  # equaliser_stroke: None without an equaliser
             np.testing.assert_array_equal(back[name].values, np.asarray(getattr(res, name)), err_msg=name)
     assert back.slack.dtype == bool and back.tension_bottom.attrs["units"] == "N"
     assert back.torque_top.attrs["units"] == "N m" and back.time.attrs["units"] == "s"

@@ -102,7 +102,7 @@ def profile_from_args(profile: dict, args: argparse.Namespace) -> dict:
 
 
 def base_case(args: argparse.Namespace) -> dict:
-    """Paper defaults, then ``--from``, then ``--config``, then the profile options.
+    """Paper defaults, then ``--from``, then ``--config``, then the profile and equaliser options.
 
     Args:
         args: the parsed options (``from_run``, ``config`` and the profile options where the command has them).
@@ -117,7 +117,24 @@ def base_case(args: argparse.Namespace) -> dict:
     if getattr(args, "config", None):
         case = casefile.merge(case, casefile.load(args.config))
     case["profile"] = profile_from_args(case["profile"], args)
+    eq = equaliser_options(args)
+    if eq:
+        if "stroke" not in eq and "stroke" not in case.get("equaliser", {}):
+            raise UsageError(
+                "--equaliser-damping and --equaliser-area need --equaliser-stroke (or an [equaliser] table)"
+            )
+        case = casefile.merge(case, {"equaliser": eq})
     return case
+
+
+def equaliser_options(args: argparse.Namespace) -> dict:
+    """The ``[equaliser]`` keys given by the ``--equaliser-*`` options (empty: none given)."""
+    eq = {}
+    for key in ("stroke", "damping", "area"):
+        value = getattr(args, f"equaliser_{key}", None)
+        if value is not None:
+            eq[key] = value
+    return eq
 
 
 def check_dt(dt: float) -> None:

@@ -11,8 +11,10 @@ from ..elements import FORMULATIONS
 from ..motion import DIRECTIONS
 from ..result import Result
 
-#: The fields of a run written by ``jaxhoist simulate`` (every `jaxhoist.Result` field).
-RESULT_KEYS = Result._fields
+#: Fields of a run written by ``jaxhoist simulate`` when the run has them (an equaliser's strokes).
+OPTIONAL_RESULT_KEYS = ("equaliser_stroke",)
+#: The fields of a run always written by ``jaxhoist simulate`` (every other `jaxhoist.Result` field).
+RESULT_KEYS = tuple(name for name in Result._fields if name not in OPTIONAL_RESULT_KEYS)
 #: Output formats of ``jaxhoist simulate``.
 FORMATS = ("npz", "csv", "netcdf")
 
@@ -147,6 +149,29 @@ def add_output_options(s: argparse.ArgumentParser, what: str, required: bool = T
     s.add_argument("--quiet", action="store_true", help="no progress line")
 
 
+def add_equaliser_options(s: argparse.ArgumentParser) -> None:
+    """``--equaliser-stroke``, ``--equaliser-damping``, ``--equaliser-area`` (a tension equaliser)."""
+    g = s.add_argument_group("tension equaliser (default: none, rigid attachments; or the case file's [equaliser])")
+    g.add_argument(
+        "--equaliser-stroke",
+        type=float,
+        default=None,
+        help="add a tension equaliser: cylinder half-stroke [m] (end stops at +-stroke)",
+    )
+    g.add_argument(
+        "--equaliser-damping",
+        type=float,
+        default=None,
+        help="equaliser damping on each cylinder's velocity [N s/m] (default 1e5)",
+    )
+    g.add_argument(
+        "--equaliser-area",
+        type=float_list,
+        default=None,
+        help="equaliser piston area [m^2], one value or one per rope, comma-separated (default 0.01)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``jaxhoist`` parser with its six subcommands."""
     p = Parser(prog="jaxhoist", description="Simulate parallel multi-rope hoists (Cao et al. 2017).", epilog=EXIT_CODES)
@@ -193,6 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
         "compile time and steps/s; --out is then optional",
     )
     add_profile_options(s)
+    add_equaliser_options(s)
     s.add_argument(
         "--format",
         choices=FORMATS,
@@ -238,6 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--slack", choices=("hard", "smooth", "off"), default=None, help="slack model (default hard)")
     w.add_argument("--chunk-size", type=int, default=32, help="designs per compiled batch (default 32)")
     add_profile_options(w)
+    add_equaliser_options(w)
     add_output_options(w, "output .npz file (metrics and the status of each design)", plot=True)
 
     tl = sub.add_parser("tolerance", help="drum tolerance design for a tension-imbalance limit", epilog=EXIT_CODES)
@@ -250,6 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     tl.add_argument("--t-end", type=float, default=None, help="simulated time [s], > 5 s (default: the whole profile)")
     tl.add_argument("--dt", type=float, default=None, help="time step [s] (default 1e-3)")
     add_profile_options(tl)
+    add_equaliser_options(tl)
     add_output_options(tl, "output .json file", plot=True)
 
     f = sub.add_parser("frequencies", help="natural frequencies of the frozen system", epilog=EXIT_CODES)

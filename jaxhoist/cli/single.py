@@ -13,12 +13,13 @@ from ..modal import KINDS
 from ..result import Result
 from ..solver import SolverConfig
 from .cases import base_case, build, case_from_args, profile_options_given
-from .parser import LABELS, RESULT_KEYS, UsageError
+from .parser import LABELS, OPTIONAL_RESULT_KEYS, RESULT_KEYS, UsageError
 
 
 def result_arrays(res: Result) -> dict:
-    """The saved fields of a `jaxhoist.Result` as NumPy arrays."""
-    return {k: np.asarray(getattr(res, k)) for k in RESULT_KEYS}
+    """The saved fields of a `jaxhoist.Result` as NumPy arrays (``equaliser_stroke`` only with an equaliser)."""
+    keys = RESULT_KEYS + OPTIONAL_RESULT_KEYS
+    return {k: np.asarray(getattr(res, k)) for k in keys if getattr(res, k) is not None}
 
 
 def run_meta(case: dict) -> dict:
@@ -57,6 +58,13 @@ def cmd_simulate(args: argparse.Namespace) -> None:
         f"bottom tension {T.min() / 1e3:.1f}..{T.max() / 1e3:.1f} kN, slack fraction "
         + ", ".join(f"{x:.3f}" for x in arrays["slack"].mean(axis=0))
     )
+    if "equaliser_stroke" in arrays:
+        from ..equaliser import first_stop_time, stroke_reserve
+
+        t_stop = float(first_stop_time(res, params))
+        reserve = np.asarray(stroke_reserve(res, params))
+        when = "no stop reached" if np.isnan(t_stop) else f"first stop at t = {t_stop:.3f} s"
+        print("equaliser: stroke reserve " + ", ".join(f"{1e3 * x:.1f}" for x in reserve) + f" mm; {when}")
 
 
 def save_result(path, res, arrays: dict, meta: dict, fmt: str, overwrite: bool) -> None:

@@ -178,6 +178,15 @@ def cmd_sweep(args: argparse.Namespace) -> None:
         "status": status,
         "grid_shape": np.asarray(mesh[0].shape),
     }
+    extra = {}
+    if params.equaliser is not None:
+        from ..equaliser import first_stop_time, stroke_reserve
+
+        extra = {
+            "stroke_reserve": np.asarray(stroke_reserve(res, params)).min(axis=-1),
+            "first_stop_time": np.asarray(first_stop_time(res, params)),
+        }
+        arrays.update(extra)
     meta = {
         "grids": {k: v.tolist() for k, v in grids.items()},
         "case": case,
@@ -189,6 +198,14 @@ def cmd_sweep(args: argparse.Namespace) -> None:
             "slack_fraction": "fraction of samples with a slack rope [-]",
             "peak_tension": "max bottom tension after 5 s [N]",
             "status": "0: valid run, 1: diverged (its metrics are meaningless; the command exits 3)",
+            **(
+                {
+                    "stroke_reserve": "equaliser: smallest unused stroke stroke - max_t |y_i| over the cylinders [m]",
+                    "first_stop_time": "equaliser: first recorded time a cylinder is at its stop [s] (NaN: never)",
+                }
+                if params.equaliser is not None
+                else {}
+            ),
         },
     }
     save_npz(outputs["--out"], arrays, meta, overwrite=args.overwrite)
@@ -201,6 +218,7 @@ def cmd_sweep(args: argparse.Namespace) -> None:
             "  ".join(f"{k} = {points[k][i]:.4g}" for k in points)
             + "  "
             + "  ".join(f"{m} = {values[m][i]:.4g}" for m in SWEEP_METRICS)
+            + "".join(f"  {m} = {v[i]:.4g}" for m, v in extra.items())
             + ("  DIVERGED" if status[i] else "")
         )
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
@@ -245,6 +263,11 @@ def cmd_tolerance(args: argparse.Namespace) -> None:
         verify=args.verify,
         progress=not args.quiet,
     )
+    stroke = None
+    if params.equaliser is not None:
+        from ..stroke_design import max_stroke_xi
+
+        stroke = max_stroke_xi(params, kappa_s=0.0, profile=profile, config=cfg)
     R = float(params.R)
     out = {
         "limit": args.limit,
@@ -274,12 +297,21 @@ def cmd_tolerance(args: argparse.Namespace) -> None:
         "case": case,
         "jaxhoist": jh.__version__,
     }
+    if stroke is not None:
+        out["equaliser"] = params.equaliser.to_dict()
+        out["max_xi_within_stroke"] = {
+            "xi": stroke.xi,
+            "radius_error_mm": None if stroke.xi is None else 1e3 * stroke.xi * R,
+            "message": stroke.message,
+        }
     save_json(outputs["--out"], out, overwrite=args.overwrite)
     if args.plot:
         from ..plots import tolerance_figure
 
         save_figure(outputs["--plot"], tolerance_figure(alloc, R), overwrite=args.overwrite)
     print(single.message)
+    if stroke is not None:
+        print(stroke.message)
     print(
         f"joint tolerances for P95 imbalance <= {100 * args.limit:.1f} %: radius +-{1e3 * alloc.t_xi * R:.3f} mm "
         f"(xi {alloc.t_xi:.3g}), out-of-roundness {1e3 * alloc.t_kappa * R:.3f} mm (kappa_s {alloc.t_kappa:.3g}); "
