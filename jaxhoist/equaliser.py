@@ -25,7 +25,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import as_float, check, pytree_dataclass, set_field
+from ._pytree import Leaf, as_float, check, pytree_dataclass, set_field
 
 #: Per-cylinder fields: scalars (every cylinder) or ``(k,)`` arrays, stored ``(k,)`` in params.
 CYLINDER_FIELDS = ("stroke", "area", "damping", "piston_mass")
@@ -71,11 +71,11 @@ class Equaliser:
     :func:`jaxhoist.sweep` (build them with ``jax.vmap`` over ``params.replace(...)``).
     """
 
-    stroke: jnp.ndarray
-    area: jnp.ndarray = DEFAULT_AREA
-    damping: jnp.ndarray = DEFAULT_DAMPING
-    piston_mass: jnp.ndarray = DEFAULT_PISTON_MASS
-    circuit_stiffness: jnp.ndarray | None = None
+    stroke: Leaf
+    area: Leaf = DEFAULT_AREA
+    damping: Leaf = DEFAULT_DAMPING
+    piston_mass: Leaf = DEFAULT_PISTON_MASS
+    circuit_stiffness: Leaf | None = None
 
     def __post_init__(self):
         for name in FIELDS:

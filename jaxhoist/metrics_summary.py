@@ -56,7 +56,7 @@ def slack_episodes(res: Result, window: float = 0.5, settle: float = 0.0) -> Sla
     t, slack, T = np.asarray(res.t), np.asarray(res.slack), np.asarray(res.tension_bottom)
     if t.ndim > 1:
         parts = [
-            slack_episodes(type(res)(*(None if f is None else f[b] for f in res)), window, settle)
+            slack_episodes(type(res)(*(None if f is None else f[b] for f in res)), window, settle)  # type: ignore[arg-type]
             for b in range(t.shape[0])
         ]
         stacked = [np.stack([getattr(p, n) for p in parts]) for n in SlackEpisodes._fields[:4]]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax.numpy as jnp
 
 from ._pytree import Leaf, as_float, broadcast_rope, check, pytree_dataclass, set_field, static_field
@@ -109,7 +111,7 @@ class HoistParams:
         With ``n_ropes != 2`` every rope gets the paper's rope values and the conveyance is
         unchanged (each rope carries ``m_c / k``). ``overrides`` replace any field.
         """
-        values = dict(
+        values: dict[str, Any] = dict(
             rho=11.5,
             J=4.518e-3,
             Qa=1.746e8,

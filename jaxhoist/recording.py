@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import jax.numpy as jnp
 
@@ -82,12 +83,11 @@ def record(params, cfg, layout, G, state, t, length, e) -> Result:
 def interval_start(shapes: Result) -> Result:
     """The neutral start of `accumulate` for records of the given shapes."""
     start = {"any": False, "all": True}
-    return Result(
-        **{
-            name: None if x is None else jnp.full(x.shape, start.get(INTERVAL_RULES.get(name, ""), 0), x.dtype)
-            for name, x in shapes._asdict().items()
-        }
-    )
+    fields: dict[str, Any] = {
+        name: None if x is None else jnp.full(x.shape, start.get(INTERVAL_RULES.get(name, ""), 0), x.dtype)
+        for name, x in shapes._asdict().items()
+    }
+    return Result(**fields)
 
 
 def accumulate(acc: Result, rec: Result) -> Result:
@@ -98,19 +98,17 @@ def accumulate(acc: Result, rec: Result) -> Result:
         "any": jnp.logical_or,
         "all": jnp.logical_and,
     }
-    return Result(
-        **{
-            name: None if a is None else ops.get(INTERVAL_RULES.get(name, ""), jnp.add)(a, r)
-            for name, a, r in zip(Result._fields, acc, rec, strict=True)
-        }
-    )
+    fields: dict[str, Any] = {
+        name: None if a is None else ops.get(INTERVAL_RULES.get(name, ""), jnp.add)(a, r)
+        for name, a, r in zip(Result._fields, acc, rec, strict=True)
+    }
+    return Result(**fields)
 
 
 def reduce_interval(acc: Result, steps: int) -> Result:
     """Divide the summed fields by the number of steps of the interval."""
-    return Result(
-        **{
-            name: a if (name in INTERVAL_RULES or a is None) else a / steps
-            for name, a in zip(Result._fields, acc, strict=True)
-        }
-    )
+    fields: dict[str, Any] = {
+        name: a if (name in INTERVAL_RULES or a is None) else a / steps
+        for name, a in zip(Result._fields, acc, strict=True)
+    }
+    return Result(**fields)

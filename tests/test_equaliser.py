@@ -245,8 +245,8 @@ def test_structured_solve_matches_dense_with_equaliser_rows():
 @pytest.mark.slow
 def test_without_equaliser_identical_to_the_snapshot():
     # tests/data/no_equaliser_reference.npz: written by the code before the equaliser existed
-    # (commit 7881646). On the machine that wrote it the arrays are bit-identical; the tolerance
-    # only allows another CPU's last-bit rounding.
+    # (main at commit 27da32e). On the machine that wrote it the arrays are bit-identical; the
+    # tolerance only allows another CPU's last-bit rounding.
     ref = np.load(Path(__file__).parent / "data" / "no_equaliser_reference.npz")
     cfg = jh.SolverConfig(n_elements=3, dt=2e-3, t_end=2.0, record_every=5)
     res = jh.simulate(PAPER, PROFILE, jh.DriveDeviation.paper(xi=0.0015), cfg)
@@ -363,12 +363,12 @@ def test_three_ropes_equalise_to_the_mean_deviation():
 
 @pytest.mark.slow
 def test_stroke_design_matches_closed_form():
-    from jaxhoist import design
+    from jaxhoist import design, stroke_design
 
     S = 2e-3
     P = PAPER.replace(equaliser=jh.Equaliser(stroke=S))
     cfg = design.DESIGN_CONFIG.replace(n_elements=3, dt=2e-3, t_end=4.0, record_every=5)
-    tol = design.max_stroke_xi(P, config=cfg)
+    tol = stroke_design.max_stroke_xi(P, config=cfg)
     l_end, v_end = (float(x) for x in PROFILE.kinematics(4.0)[:2])
     per_xi = (l_end - L0) / 2 - C * v_end * l_end / (2 * QA)  # y_2 per unit xi at the end (largest)
     np.testing.assert_allclose(tol.xi, S / per_xi, rtol=2e-3)
