@@ -36,7 +36,7 @@ from .kkt import factor, solve_factored
 from .newmark import alpha_predict, dynamic_load, step_matrix
 from .params import HoistParams
 from .solver import SolverConfig, coefficients, is_int
-from .stepping import plan, plans, prepare, sample
+from .stepping import plan, plans, prepare, sample, state_rows
 
 EPS = 1e-300  # eps * (previous output): a data dependency without numerical effect
 
@@ -159,8 +159,8 @@ def split_step(params, profile, dev, cfg: SolverConfig, batch=None, repeats: int
         fr = jax.tree_util.tree_map(lambda a: a[0], group_plans(p, d).frame)
         Qp, Vp = alpha_predict(s.Q, s.V, s.A, s.A_alg, cfg.dt, co)
         ctx, _ = context(p, d)
-        target = (fr.b - ctx.G @ Qp) / (co.beta_eff * cfg.dt**2)
-        rows = cons.ConstraintRows(ctx.G, target, cons.row_weights(s.mask), fr.comp)
+        rows = state_rows(p, ctx, fr, s.mask, s.stop)  # the equaliser's rows too, when fitted
+        rows = rows._replace(b=(rows.b - ctx.G @ Qp) / (co.beta_eff * cfg.dt**2))
         return dynamic_load(fr.system, Vp, Qp, fr.ck), rows, fr.factor
 
     load, rows, fac = jax.jit(vm(solve_setup, state_axes))(params, dev, state)
