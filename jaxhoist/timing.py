@@ -166,7 +166,8 @@ def split_step(params, profile, dev, cfg: SolverConfig, batch=None, repeats: int
     load, rows, fac = jax.jit(vm(solve_setup, state_axes))(params, dev, state)
     if shared:  # one factor for the whole batch, as in the loop (not B copies)
         fac = jax.tree_util.tree_map(lambda a: a[0], fac)
-    rows_axes = cons.ConstraintRows(None if shared else 0, 0, 0, None if shared else 0)
+    # An in_axes pytree of the rows: G and the compliances shared when the parameters are.
+    rows_axes = cons.ConstraintRows(None if shared else 0, 0, 0, None if shared else 0)  # type: ignore[arg-type]
     fac_axes = jax.tree_util.tree_map(lambda _: None if shared else 0, fac)
 
     def solve_body(p, d, load, rows, fac, x):
