@@ -5,7 +5,7 @@ call of each compiled function), for one ``simulate``, deviation sweeps (designs
 only in ``DriveDeviation``: they share assembly and factorisation) and parameter sweeps
 (designs differing in ``HoistParams`` leaves: per-design work, vectorised across designs), the
 NumPy peer in the same run, the split of one (batched) step from
-:func:`jaxhoist.timing.time_batched_step`, slack-heavy against tight sweeps over full descents,
+`jaxhoist.timing.time_batched_step`, slack-heavy against tight sweeps over full descents,
 and the ``jaxhoist tolerance`` command end to end.
 """
 
@@ -129,7 +129,7 @@ def throughput(quick: bool) -> dict:
 
 
 def _split(t: dict, B: int) -> dict:
-    """The parts of :func:`jaxhoist.timing.time_batched_step` kept in the results."""
+    """The parts of `jaxhoist.timing.time_batched_step` kept in the results."""
     return {
         "B": B,
         "us_per_design_step": {k: v / B for k, v in t["us_per_call"].items()},
@@ -141,7 +141,7 @@ def _split(t: dict, B: int) -> dict:
 
 
 def markdown(t: dict) -> list[str]:
-    """The RESULTS.md section of :func:`throughput`."""
+    """The RESULTS.md section of `throughput`."""
     L = [
         f"## Throughput (n = {t['n_elements']}, dt = {1e3 * t['dt_s']:g} ms, tight case, "
         f"{t['t_end_s']:g} s simulated per design, after compilation)",

@@ -170,15 +170,15 @@ def conveyance_blocks(params, acceleration):
 def assemble_reference(params, length, velocity, acceleration, n: int, formulation: str = "paper") -> System:
     """Global M, C, K, F at l, v, a by quadrature of every element and FEM scatter.
 
-    The direct route (used by tests as the reference for :func:`assemble`).
+    The direct route (used by tests as the reference for `assemble`).
     """
     m, c, k, f = _rope_blocks(params, length, velocity, acceleration, n, formulation)
     return _with_conveyance(params, acceleration, m, c, k, f)
 
 
 def small_blocks(params, acceleration):
-    """M, C, K ``(m, m)`` and F ``(m,)`` of the small DOFs: :func:`conveyance_blocks`, and with an
-    equaliser the pistons' diagonal blocks (:func:`jaxhoist.equaliser.small_blocks`)."""
+    """M, C, K ``(m, m)`` and F ``(m,)`` of the small DOFs: `conveyance_blocks`, and with an
+    equaliser the pistons' diagonal blocks (`jaxhoist.equaliser.small_blocks`)."""
     blocks = conveyance_blocks(params, acceleration)
     if params.equaliser is None:
         return blocks
@@ -248,7 +248,7 @@ def integral_basis(n: int) -> dict:
     """Per-element integrals for each (name, monomial): ``{(name, mono): (n, 3, 3) or (n, 3)}``.
 
     Computed once per n (cached) by the same Gauss quadrature as
-    :func:`jaxhoist.elements.all_integrals`, as concrete NumPy arrays: constants of any program
+    `jaxhoist.elements.all_integrals`, as concrete NumPy arrays: constants of any program
     that uses them (traced inside ``jit`` they cost ~3.7k equations and XLA's constant folding
     in every compilation). The point values A10-A13 are kept for the last element only
     (delta_j of the Appendix).
@@ -279,9 +279,9 @@ def assemble(
     """Global M, C, K, F of the unconstrained system at l, v, a (SI units) in ``formulation``.
 
     The element integrals are formed by exact scaling of the precomputed ``basis`` (see
-    :func:`integral_basis`), so this equals element-by-element quadrature (tested against
-    :func:`assemble_reference`) at a cost independent of quadrature and linear in n. The
-    rope matrices stay in element form (:class:`Blocks`); the loads are assembled.
+    `integral_basis`), so this equals element-by-element quadrature (tested against
+    `assemble_reference`) at a cost independent of quadrature and linear in n. The
+    rope matrices stay in element form (`Blocks`); the loads are assembled.
     """
     basis = integral_basis(n) if basis is None else basis
     l, v, a = length, velocity, acceleration

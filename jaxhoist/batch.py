@@ -129,10 +129,10 @@ def sweep(
     """Simulate a batch of designs.
 
     Any leaf of ``params`` / ``deviations`` may carry a leading batch axis of size B (see
-    :func:`batch_axes`). The batch runs in chunks of ``chunk_size`` designs (bounding memory),
+    `batch_axes`). The batch runs in chunks of ``chunk_size`` designs (bounding memory),
     each one vmapped, jit-compiled call (compiled once). Batched values are validated
     concretely (the same rules as the constructors). Results equal one-at-a-time
-    :func:`jaxhoist.simulate` to round-off. A diverged design does not raise: it is flagged
+    `jaxhoist.simulate` to round-off. A diverged design does not raise: it is flagged
     in ``Result.status`` (with a warning).
 
     Args:
@@ -147,7 +147,7 @@ def sweep(
         progress: Print a progress line to stderr.
 
     Returns:
-        A :class:`jaxhoist.Result` with a leading batch axis ``(B, ...)`` on every field.
+        A `jaxhoist.Result` with a leading batch axis ``(B, ...)`` on every field.
     """
     p_axes, d_axes, B = batch_axes(params, deviations)
     params_module.check_values(params)

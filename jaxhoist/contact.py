@@ -2,7 +2,7 @@
 
 "hard": the paper's 0/1 switching (a tight rope goes slack when its bottom tension drops
 below zero, a slack rope re-attaches when its end catches up with the conveyance, with a
-plastic impact handled by :mod:`jaxhoist.stepping`). "smooth": a tension-only contact force
+plastic impact handled by `jaxhoist.stepping`). "smooth": a tension-only contact force
 lambda(gap) = (m_c g / k) exp(-gap / delta), solved by Newton iterations inside the step, for
 gradients. "off": always tight. See docs/model.md, "Slack ropes".
 """
@@ -71,12 +71,12 @@ def smooth_step(params, cfg: SolverConfig, G, system, rows: ConstraintRows, leng
         system: ``(M, C, K, F)`` at t_{n+1}.
         rows: Constraint rows at t_{n+1} (b, compliance; the weights are replaced here).
         length: l(t_{n+1}) [m].
-        Qp: Displacement predictor of :func:`jaxhoist.newmark.alpha_predict` ``(D,)``.
+        Qp: Displacement predictor of `jaxhoist.newmark.alpha_predict` ``(D,)``.
         Vp: Velocity predictor ``(D,)``.
         dt: Step [s].
-        factor: Optional :class:`jaxhoist.kkt.KKTFactor` of the step matrix: the iterations
+        factor: Optional `jaxhoist.kkt.KKTFactor` of the step matrix: the iterations
             change only the row weights and targets, so one factorisation serves them all.
-        load: Optional F - C Vp - K Qp (:func:`jaxhoist.newmark.dynamic_load`), likewise shared.
+        load: Optional F - C Vp - K Qp (`jaxhoist.newmark.dynamic_load`), likewise shared.
 
     Returns:
         ``(A, lam)`` of the last iteration.

@@ -1,4 +1,4 @@
-"""The scanned driver: initial state, nested checkpointed scans over steps, :func:`simulate`."""
+"""The scanned driver: initial state, nested checkpointed scans over steps, `simulate`."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from .stepping import initial_state, plans, prepare, sample, step, steps_split
 MIN_PHASE = 1e-6
 
 
-#: Most steps whose plans (:func:`jaxhoist.stepping.plan`) are computed together: a record's
+#: Most steps whose plans (`jaxhoist.stepping.plan`) are computed together: a record's
 #: ``record_every`` steps, or the largest divisor of it not above this (bounded memory).
 PLAN_GROUP_MAX = 50
 
@@ -66,15 +66,15 @@ def advance_impl(
 ):
     """Advance ``n_records`` recording intervals from record index ``first``.
 
-    Nested, checkpointed scans: segments of ~sqrt(n_records) records (:func:`segment_plan`),
+    Nested, checkpointed scans: segments of ~sqrt(n_records) records (`segment_plan`),
     each record being ``record_every`` steps, whose time-dependent matrices and factorisations
-    are computed ahead, vectorised over the steps (:func:`plan_group`). Forward runs are unaffected; reverse-mode
+    are computed ahead, vectorised over the steps (`plan_group`). Forward runs are unaffected; reverse-mode
     differentiation stores only the states at segment and record boundaries and recomputes
     the steps in between. The step index is scanned over (not carried), so time stays
     unbatched under ``vmap``. ``batch_axis``: the vmap axis name when this is one design of a
-    batch (see :func:`jaxhoist.stepping.any_design`); ``shared``: the designs of that batch
-    share the parameters (see :class:`jaxhoist.stepping.Context`); ``split``: some step may
-    contain a jump of a(t) (:func:`jaxhoist.stepping.steps_split`; False leaves the split
+    batch (see `jaxhoist.stepping.any_design`); ``shared``: the designs of that batch
+    share the parameters (see `jaxhoist.stepping.Context`); ``split``: some step may
+    contain a jump of a(t) (`jaxhoist.stepping.steps_split`; False leaves the split
     branch out of the program).
 
     Returns:
@@ -158,8 +158,8 @@ def run_impl(
 ) -> Result:
     """The whole run (not jitted): initial record and ``n_records`` intervals.
 
-    ``batch_axis``, ``shared``, ``split``: see :func:`advance_impl`. Derivatives of the outputs are NaN
-    when the run is invalid (:func:`guard_gradients`).
+    ``batch_axis``, ``shared``, ``split``: see `advance_impl`. Derivatives of the outputs are NaN
+    when the run is invalid (`guard_gradients`).
     """
     state, rec0 = start_impl(params, profile, dev, cfg)
     _, recs = advance_impl(params, profile, dev, cfg, state, n_records, 0, batch_axis, shared, split)
@@ -170,7 +170,7 @@ run = jax.jit(run_impl, static_argnames=("cfg", "n_records", "split"))
 
 
 def split_needed(profile, cfg: SolverConfig) -> bool:
-    """:func:`jaxhoist.stepping.steps_split` over the run's steps (True when the length of the
+    """`jaxhoist.stepping.steps_split` over the run's steps (True when the length of the
     run is not known here)."""
     if cfg.t_end is None and not is_concrete(profile):
         return True
@@ -221,7 +221,7 @@ def check_jumps(profile) -> None:
 
 
 def check_inputs(params, profile, dev, cfg) -> None:
-    """Types and shapes of the inputs of :func:`simulate` (clear errors before tracing)."""
+    """Types and shapes of the inputs of `simulate` (clear errors before tracing)."""
     if not isinstance(params, HoistParams):
         raise TypeError(f"params must be a HoistParams, got {type(params).__name__}")
     if not isinstance(dev, DriveDeviation):
@@ -251,14 +251,14 @@ def simulate(
 
     Args:
         params: Ropes, conveyance and guides.
-        profile: Motion l(t) (:mod:`jaxhoist.motion`).
+        profile: Motion l(t) (`jaxhoist.motion`).
         deviation: Drive deviation at the upper rope ends.
         config: Static solver choices.
         progress: Concrete inputs only: run in chunks that reuse one compiled function and
             print a progress line to stderr.
 
     Returns:
-        The recorded :class:`jaxhoist.Result` (``(steps, ...)`` fields).
+        The recorded `jaxhoist.Result` (``(steps, ...)`` fields).
 
     Raises:
         FloatingPointError: When a concrete run diverges (non-finite state or tensions beyond
@@ -278,7 +278,7 @@ def simulate(
 
 
 def run_chunked(params, profile, dev, cfg: SolverConfig, n_rec: int, chunks: int = 20) -> Result:
-    """:func:`run` in about ``chunks`` compiled calls with a progress line between them."""
+    """`run` in about ``chunks`` compiled calls with a progress line between them."""
     size = max(1, math.ceil(n_rec / chunks))
     state, rec0 = start(params, profile, dev, cfg)
     parts, done = [], 0

@@ -3,7 +3,7 @@ one circuit (docs/equaliser.md).
 
 Cylinder i adds a DOF y_i [m] after the conveyance's three: the rope end sits y_i below its
 rigid attachment point, u_{i,2n} = u_c + s_i d phi_c + y_i (downward positive, like every
-displacement). The rows it adds, after the 4k rope rows of :mod:`jaxhoist.constraints`:
+displacement). The rows it adds, after the 4k rope rows of `jaxhoist.constraints`:
 
   ``4k``              volume      sum_i A_i y_i = 0 (multiplier: the circuit pressure p [Pa]);
                       compliant with a finite ``circuit_stiffness``
@@ -14,10 +14,10 @@ its line) and a linear damper c on y_i' (the line's flow resistance R: c = R A_i
 equation is m_p y_i'' + c y_i' = A_i p - lambda_i + nu_i (lambda_i the rope's bottom tension,
 nu_i the stop's reaction), so in equilibrium every rope carries T_i = p A_i.
 
-The stop law (:func:`new_stops`) mirrors the slack law: a free piston that passes +-stroke
+The stop law (`new_stops`) mirrors the slack law: a free piston that passes +-stroke
 engages its stop (a plastic impact, projected like a re-tightening rope, then a restart); an
 engaged stop releases when its reaction would pull. This module holds the pytree and the law;
-:mod:`jaxhoist.stepping` applies it.
+`jaxhoist.stepping` applies it.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ FIELDS = (*CYLINDER_FIELDS, "circuit_stiffness")
 DEFAULT_AREA = 0.01
 DEFAULT_DAMPING = 1e5
 DEFAULT_PISTON_MASS = 100.0
-#: A stroke [m] no drive deviation reaches: :func:`unlimited` (stops never engage).
+#: A stroke [m] no drive deviation reaches: `unlimited` (stops never engage).
 UNLIMITED_STROKE = 1e9
 #: A free piston engages its stop when |y_i| > stroke_i (1 + CONTACT_RTOL).
 CONTACT_RTOL = 1e-9
@@ -64,11 +64,11 @@ class Equaliser:
         circuit_stiffness: None (incompressible oil: sum_i A_i y_i = 0 exactly) or the oil's
             stiffness k_h [N/m] against a common displacement of every piston,
             k_h = B (sum_i A_i)^2 / V (bulk modulus B [Pa], circuit volume V [m^3]; see
-            :func:`circuit_stiffness_of`).
+            `circuit_stiffness_of`).
 
-    Each per-cylinder field is a scalar or ``(k,)``; :class:`jaxhoist.HoistParams` broadcasts
+    Each per-cylinder field is a scalar or ``(k,)``; `jaxhoist.HoistParams` broadcasts
     them to ``(k,)``. As with rope fields, ``(B, k)`` describes B designs for
-    :func:`jaxhoist.sweep` (build them with ``jax.vmap`` over ``params.replace(...)``).
+    `jaxhoist.sweep` (build them with ``jax.vmap`` over ``params.replace(...)``).
     """
 
     stroke: Leaf
@@ -126,7 +126,7 @@ def circuit_stiffness_of(bulk_modulus, volume, areas):
 
 
 def unlimited(params):
-    """``params`` with the equaliser's stops moved out of reach (:data:`UNLIMITED_STROKE`).
+    """``params`` with the equaliser's stops moved out of reach (`UNLIMITED_STROKE`).
 
     With them the model stays linear in the drive deviation (tight ropes), which the design
     tools use to size the stroke. ``params`` without an equaliser are returned unchanged.
@@ -162,8 +162,8 @@ def volume_compliance(params) -> jnp.ndarray | None:
 def extra_targets(params) -> jnp.ndarray:
     """Right-hand sides ``(1 + k,)`` of the volume and stop rows with every stop free.
 
-    The volume row reads sum A y = b - c_v p (c_v: :func:`volume_compliance`), so b = c_v p0
-    makes y = 0 the static state; stop targets are set per state by :func:`with_stops`.
+    The volume row reads sum A y = b - c_v p (c_v: `volume_compliance`), so b = c_v p0
+    makes y = 0 the static state; stop targets are set per state by `with_stops`.
     """
     k = params.n_ropes
     c_v = volume_compliance(params)
@@ -181,7 +181,7 @@ def extra_weights(params, stop, exact_only: bool = False):
     """Blending weights ``(1 + k,)`` of the volume row and the stops (|sigma_i|).
 
     A compressible circuit's volume row is a compliant link (weight 1/2 with the compliance of
-    :func:`extra_compliance`); ``exact_only`` (impact projections) drops it instead (weight 0:
+    `extra_compliance`); ``exact_only`` (impact projections) drops it instead (weight 0:
     the oil spring does not constrain velocities).
     """
     w_vol = 1.0 if params.equaliser.circuit_stiffness is None else (0.0 if exact_only else 0.5)
@@ -189,7 +189,7 @@ def extra_weights(params, stop, exact_only: bool = False):
 
 
 def extra_compliance(params, scale) -> jnp.ndarray:
-    """Compliances ``(1 + k,)`` of the extra rows: the volume row's (:func:`volume_compliance`
+    """Compliances ``(1 + k,)`` of the extra rows: the volume row's (`volume_compliance`
     divided by ``scale``: beta' dt^2 for acceleration-level step rows, 1 for a static solve),
     1 for the stops (unused while engaged; lam = 0 while free)."""
     k = params.n_ropes
@@ -203,7 +203,7 @@ def new_stops(params, y, stop, force):
 
     An engaged stop releases when its reaction ``force`` (on the piston, along +y) would pull
     the piston onto the stop (sigma force > 0); a free piston past a stop (|y_i| > stroke_i,
-    beyond round-off: :data:`CONTACT_RTOL`) engages it (sigma = sign y_i). With incompressible
+    beyond round-off: `CONTACT_RTOL`) engages it (sigma = sign y_i). With incompressible
     oil at most k - 1 stops are engaged (the volume row then fixes the last piston): when more
     would engage, those furthest past their stop (relative to the stroke) go first, ties to
     the lower index.
@@ -243,8 +243,8 @@ def stroke_reserve(res, params) -> jnp.ndarray:
     """Unused stroke stroke_i - max_t |y_i| [m] of each cylinder, ``(..., k)`` (0: at a stop).
 
     Args:
-        res: A :class:`jaxhoist.Result` of a run with an equaliser (``equaliser_stroke``
-            ``(..., steps, k)``). params: Its :class:`jaxhoist.HoistParams`.
+        res: A `jaxhoist.Result` of a run with an equaliser (``equaliser_stroke``
+            ``(..., steps, k)``). params: Its `jaxhoist.HoistParams`.
     """
     y = _strokes(res)
     return params.equaliser.stroke - jnp.max(jnp.abs(y), axis=-2)

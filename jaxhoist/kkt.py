@@ -1,21 +1,21 @@
 """Saddle-point (KKT) solves of the constrained system: dense reference and structured.
 
 The blended system is ``A x - G^T lam = rhs``, ``w (G x - b) + (1 - w) c lam = 0`` with the
-rows of :class:`jaxhoist.constraints.ConstraintRows`. The structured solve exploits that ropes
+rows of `jaxhoist.constraints.ConstraintRows`. The structured solve exploits that ropes
 are coupled to each other and to the "small" DOFs (the conveyance's 3, and an equaliser's k
 pistons after them) only through the
 constraints. It is split in two:
 
-- :func:`factor` depends on the matrix ``A`` only (parameters, l, v, a, dt): the per-rope
+- `factor` depends on the matrix ``A`` only (parameters, l, v, a, dt): the per-rope
   block-tridiagonal elimination and the ropes' lower-end response to unit end forces. Under
   ``vmap`` over designs that share parameters (drive-deviation sweeps) it stays unbatched:
   one factorisation per step serves the whole batch.
-- :func:`solve_factored` applies it to one right-hand side and solves the small Schur system
+- `solve_factored` applies it to one right-hand side and solves the small Schur system
   on the small DOFs, where the row weights (the slack mask) and any extra rows on the small
   DOFs enter.
 
-Neither calls LAPACK (see :mod:`jaxhoist.tridiagonal`: a batched LU inside the time loop can
-deadlock XLA's CPU thread pool); the dense ``(D, D)`` path of :func:`solve_kkt` is the pivoted
+Neither calls LAPACK (see `jaxhoist.tridiagonal`: a batched LU inside the time loop can
+deadlock XLA's CPU thread pool); the dense ``(D, D)`` path of `solve_kkt` is the pivoted
 LU reference, for tests and one-off solves outside the time loop.
 """
 
@@ -50,7 +50,7 @@ __all__ = [
     "solve_kkt",
 ]
 
-#: Up to this many elements per rope, :func:`factor` also forms the explicit inverse of each
+#: Up to this many elements per rope, `factor` also forms the explicit inverse of each
 #: reduced rope matrix ``(4n, 4n)``: a solve is then one small matrix product (one kernel, a
 #: GEMM across designs under ``vmap``) instead of ~log2(n) levels of back-substitution. Its
 #: O(n^2) cost stays below the levels' up to about this size (measured, benchmarks/RESULTS.md).
@@ -58,19 +58,19 @@ DENSE_ROPE_MAX = 8
 
 
 class KKTFactor(NamedTuple):
-    """Factorisation of a block-diagonal ``A`` (:class:`jaxhoist.assembly.Blocks`) for
-    :func:`solve_factored`; independent of right-hand sides, row weights and row targets.
+    """Factorisation of a block-diagonal ``A`` (`jaxhoist.assembly.Blocks`) for
+    `solve_factored`; independent of right-hand sides, row weights and row targets.
 
     Every field may carry the same leading batch axes (one factor per time step of a plan):
-    :func:`factor` of stacked matrices; slice them off before :func:`solve_factored`.
+    `factor` of stacked matrices; slice them off before `solve_factored`.
 
     Attributes:
         rope: Cyclic-reduction factor of the reduced rope matrices (the rope without its
             prescribed upper node, 4x4 blocks of node-major (u, theta) pairs), arrays
-            ``(h, 4, 4, k)`` entries major (:mod:`jaxhoist.tridiagonal`), or None when
+            ``(h, 4, 4, k)`` entries major (`jaxhoist.tridiagonal`), or None when
             ``inverse`` is used.
         inverse: Explicit inverses of the reduced rope matrices ``(k, 4n, 4n)`` (n <=
-            :data:`DENSE_ROPE_MAX`), or None.
+            `DENSE_ROPE_MAX`), or None.
         Z: Response of the free rope DOFs to unit forces on (u_{i,2n}, theta_{i,2n})
             ``(k, n, 4, 2)`` [m/N, rad/(N m)].
         T0: Columns of the upper node in the rope's first block ``(k, 4, 2)``.
@@ -93,12 +93,12 @@ def solve_kkt(A, rhs_dyn, rows: ConstraintRows, refine: int = 0):
     ``A x - G^T lam = rhs_dyn`` and ``w (G x - b) + (1 - w) c lam = 0``.
 
     Args:
-        A: ``Blocks`` (structured: :func:`factor` then :func:`solve_factored`), a
-            :class:`KKTFactor` (structured, factorisation reused), or a dense ``(D, D)``
+        A: ``Blocks`` (structured: `factor` then `solve_factored`), a
+            `KKTFactor` (structured, factorisation reused), or a dense ``(D, D)``
             matrix (one dense LU with partial pivoting: the reference implementation).
         rhs_dyn: ``(D,)``.
         rows: The constraint rows (G, b, weights, compliance), ``(4k + e)`` of them: the 4k
-            rope rows of :mod:`jaxhoist.constraints`, then ``e`` >= 0 extra rows that touch
+            rope rows of `jaxhoist.constraints`, then ``e`` >= 0 extra rows that touch
             only the small DOFs (structured path; the dense path takes any rows).
         refine: Steps of iterative refinement (``Blocks`` only): the unpivoted elimination
             of K alone (the static start, whose rope blocks mix N/m and N m/rad scales) leaves
@@ -128,12 +128,12 @@ def solve_kkt(A, rhs_dyn, rows: ConstraintRows, refine: int = 0):
 
 
 def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
-    """Factor a block-diagonal matrix for :func:`solve_factored` (no LAPACK).
+    """Factor a block-diagonal matrix for `solve_factored` (no LAPACK).
 
     Per rope: the upper-end rows fix u_{i,0} and theta_{i,0}, so those DOFs are eliminated;
     the reduced rope matrix is block tridiagonal in 4x4 blocks (nodes 2j+1, 2j+2 of element
     j) and is factored by block cyclic reduction (O(n) work in ~log2(n) levels), and, with
-    ``dense`` and n <= :data:`DENSE_ROPE_MAX`, inverted explicitly; then the response to unit forces at the two
+    ``dense`` and n <= `DENSE_ROPE_MAX`, inverted explicitly; then the response to unit forces at the two
     lower-end DOFs (u_{i,2n}, theta_{i,2n}). All ropes and leading batch axes form one flat,
     minor batch axis of the elimination (vectorised across them).
 
@@ -143,11 +143,11 @@ def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
         dense: Also form the explicit inverses (about 1.5x the factorisation's cost): worth it
             when one factor serves many right-hand sides (designs sharing parameters), where a
             solve becomes one GEMM across designs.
-        unroll: Unrolled block products (:func:`jaxhoist.tridiagonal.mm`): 3-9x faster, ~6x
+        unroll: Unrolled block products (`jaxhoist.tridiagonal.mm`): 3-9x faster, ~6x
             the program size; for the factorisations of the time loop's common path.
 
     Returns:
-        The :class:`KKTFactor` (with the same leading axes). Depends on ``A`` only: shared by
+        The `KKTFactor` (with the same leading axes). Depends on ``A`` only: shared by
         every right-hand side.
     """
     lead = A.ropes.shape[:-4]
@@ -195,7 +195,7 @@ def _inverse2(A):
 
 
 def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
-    """Structured solve of the blended saddle-point system with a :func:`factor` of ``A``.
+    """Structured solve of the blended saddle-point system with a `factor` of ``A``.
 
     1. eliminate the prescribed upper ends (upper-end rows must have weight 1) and solve the
        reduced rope systems for the load (one application of the factor);
@@ -211,9 +211,9 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
     4. back-substitute; the upper-end reactions follow from the eliminated rows.
 
     Args:
-        fac: :func:`factor` of A (no leading batch axes).
+        fac: `factor` of A (no leading batch axes).
         rhs_dyn: ``(D,)`` with D = k 2N + m.
-        rows: ``4k + e`` rows (see :func:`solve_kkt`).
+        rows: ``4k + e`` rows (see `solve_kkt`).
 
     Returns:
         ``(x, lam)``: ``(D,)`` and ``(4k + e,)``.
@@ -271,7 +271,7 @@ _NODE_MAJOR = np.array([0, 3, 1, 4, 2, 5])
 
 
 def _rope_blocks(E):
-    """:func:`rope_tridiagonal` entries major: ``E`` ``(..., n, 6, 6)`` -> L, D, U
+    """`rope_tridiagonal` entries major: ``E`` ``(..., n, 6, 6)`` -> L, D, U
     ``(n, 4, 4, ...)``, T0 ``(4, 2, ...)``, R0 ``(2, 6, ...)`` (the batch axes minor)."""
     n = E.shape[-3]
     batch = E.shape[:-3]
@@ -309,7 +309,7 @@ def project(M, G, weights, x, target):
     position correction).
 
     Args:
-        M: Mass matrix: dense ``(D, D)``, ``Blocks`` or its :class:`KKTFactor` (structured:
+        M: Mass matrix: dense ``(D, D)``, ``Blocks`` or its `KKTFactor` (structured:
             upper-end rows must then have weight 1).
         G: ``(r, D)`` (r = 4k, or 5k + 1 with an equaliser's rows). weights: ``(r,)`` 0/1.
         x: ``(D,)``. target: ``(r,)``.

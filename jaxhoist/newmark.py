@@ -21,8 +21,8 @@ it reproduces average-acceleration Newmark to round-off (a_n = A_n). Eliminating
 gives the Newmark step for A_{n+1} with shifted predictors and the effective constants
 beta' = beta (1 - alpha_f) / (1 - alpha_m), gamma' = gamma (1 - alpha_f) / (1 - alpha_m): the
 same KKT system (M + gamma' dt C + beta' dt^2 K) A - G^T lambda = ..., solved by
-:func:`jaxhoist.kkt.solve_kkt`. Its matrix depends on the parameters, l, v, a and dt only, so
-its factorisation (:func:`jaxhoist.kkt.factor` of :func:`step_matrix`) can be computed once and
+`jaxhoist.kkt.solve_kkt`. Its matrix depends on the parameters, l, v, a and dt only, so
+its factorisation (`jaxhoist.kkt.factor` of `step_matrix`) can be computed once and
 passed in (``factor=``): shared by designs, Newton iterations and right-hand sides.
 """
 
@@ -97,8 +97,8 @@ def alpha_predict(Q, V, A, A_alg, dt, co: Coefficients):
     """Predictors Qp', Vp' with Q_{n+1} = Qp' + beta' dt^2 A_{n+1}, V_{n+1} = Vp' + gamma' dt A_{n+1}.
 
     ``A``: true acceleration at t_n, ``A_alg``: algorithmic acceleration a_n. Use with
-    :func:`step_acceleration` and :func:`correct` at ``co.beta_eff``, ``co.gamma_eff``.
-    Newmark (alpha_m = alpha_f = 0) is :func:`predict` exactly.
+    `step_acceleration` and `correct` at ``co.beta_eff``, ``co.gamma_eff``.
+    Newmark (alpha_m = alpha_f = 0) is `predict` exactly.
     """
     Qp, Vp = predict(Q, V, A_alg, dt, co.beta, co.gamma)
     if co.is_newmark:
@@ -156,7 +156,7 @@ def step_matrix(system, dt, beta, gamma):
 def dynamic_load(system, V, Q, ck=None):
     """The load F - C V - K Q ``(D,)`` of the equation of motion.
 
-    ``ck``: optional :func:`jaxhoist.assembly.load_matrix` of (C, K) (``Blocks`` systems): the
+    ``ck``: optional `jaxhoist.assembly.load_matrix` of (C, K) (``Blocks`` systems): the
     ropes' part is then one dense product per rope.
     """
     _, C, K, F = system
@@ -173,7 +173,7 @@ def step_acceleration(system, rows: ConstraintRows, Qp, Vp, dt, beta, gamma, fac
 
     Solves ``(M + gamma dt C + beta dt^2 K) A - G^T lambda = F - C Vp - K Qp`` with the
     blended rows ``G (Qp + beta dt^2 A) = b``. For generalized-alpha pass the predictors of
-    :func:`alpha_predict` and beta', gamma'.
+    `alpha_predict` and beta', gamma'.
 
     Args:
         system: ``(M, C, K, F)`` with ``Blocks`` (structured solve) or dense matrices.
@@ -183,9 +183,9 @@ def step_acceleration(system, rows: ConstraintRows, Qp, Vp, dt, beta, gamma, fac
         dt: Step [s].
         beta: Effective Newmark beta'.
         gamma: Effective Newmark gamma'.
-        factor: Optional :class:`jaxhoist.kkt.KKTFactor` of :func:`step_matrix` (same dt,
+        factor: Optional `jaxhoist.kkt.KKTFactor` of `step_matrix` (same dt,
             beta, gamma); None: formed here.
-        load: Optional :func:`dynamic_load` at (Vp, Qp); None: formed here.
+        load: Optional `dynamic_load` at (Vp, Qp); None: formed here.
 
     Returns:
         ``(A, lam)``: accelerations ``(D,)`` and multipliers ``(4k,)`` [N, N m].
@@ -201,7 +201,7 @@ def step(system, rows: ConstraintRows, state: Kinematics, dt, co: Coefficients):
     Args:
         system: ``(M, C, K, F)`` at t_{n+1}.
         rows: Constraint rows at t_{n+1}; ``rows.compliance`` built with ``co.beta_eff``.
-        state: :class:`Kinematics` at t_n.
+        state: `Kinematics` at t_n.
         dt: Step [s].
         co: Integrator constants.
 
@@ -231,7 +231,7 @@ def consistent_acceleration(system, rows: ConstraintRows, ddb, Q, V, dt, beta, f
         V: Velocities ``(D,)``.
         dt: Step [s].
         beta: The step's effective beta'.
-        factor: Optional :class:`jaxhoist.kkt.KKTFactor` of M; None: M itself is solved with.
+        factor: Optional `jaxhoist.kkt.KKTFactor` of M; None: M itself is solved with.
 
     Returns:
         ``(A, lam)``.

@@ -58,7 +58,7 @@ class HoistParams:
     ``n_ropes`` (k) is static. Rope i is attached at s_i d from the conveyance centre,
     s_i = (k + 1)/2 - i (docs/model.md).
     ``equaliser``: None (the default: rigid attachments, the paper's model) or a
-      :class:`jaxhoist.Equaliser` (hydraulic tension-equalising cylinders between the rope
+      `jaxhoist.Equaliser` (hydraulic tension-equalising cylinders between the rope
       ends and the conveyance, docs/equaliser.md); its per-cylinder fields are broadcast to
       ``(k,)``. Whether it is None is static structure (no extra DOFs without one).
     """

@@ -33,7 +33,7 @@ PAPER_XI = (0.0005, 0.001, 0.0015)
 def batched_calls(cfg: SolverConfig, n: int, split: bool = True):
     """Compiled start and n-record advance over a leading deviation (case) axis.
 
-    ``split``: see :func:`jaxhoist.driver.advance_impl`.
+    ``split``: see `jaxhoist.driver.advance_impl`.
 
     The cases are mapped sequentially with ``lax.map`` inside one compiled call (one design
     at a time, so the rare branches stay branches and the numbers equal single runs).

@@ -1,7 +1,7 @@
 """One time step of the constrained system: frames, restarts, impacts and sub-steps at jumps.
 
 A grid step t_n -> t_{n+1} is one Newmark (or generalized-alpha) step with the matrices at
-t_{n+1}, followed by the mask update of :mod:`jaxhoist.contact`, the plastic impact at
+t_{n+1}, followed by the mask update of `jaxhoist.contact`, the plastic impact at
 re-attachment (docs/model.md, "Slack ropes") and a restart (consistent accelerations) where
 the mask changed or a(t) jumps. When a jump of a(t) falls strictly inside a grid step, the
 step is split at it: a shortened step lands on the jump, the integrator restarts there with
@@ -51,7 +51,7 @@ def steps_split(profile, dt: float, t_end: float) -> bool:
     """Whether a jump of a(t) in (0, ``t_end``) lies strictly inside a grid step of ``dt`` [s].
 
     A static choice of the compiled program: without such a jump the split branch of
-    :func:`step` is never taken, and leaving it out halves the program (and its compile
+    `step` is never taken, and leaving it out halves the program (and its compile
     time). Conservative: True for a traced profile, and for a jump within half the tolerance
     of the boundary between "on" and "inside" (taking the branch there is exact either way).
     """
@@ -90,10 +90,10 @@ class State(NamedTuple):
 class Frame(NamedTuple):
     """Everything time-dependent at one instant: l [m], the system, the rows' b, db/dt,
     d2b/dt2 ``(4k,)`` (``(5k + 1,)`` with an equaliser, its stop targets 0: see
-    :func:`jaxhoist.constraints.state_targets`), the upper-end deviation e ``(k,)`` [m], the row compliances, and the
-    :class:`jaxhoist.kkt.KKTFactor` of the step matrix M + gamma' dt C + beta' dt^2 K and, for
+    `jaxhoist.constraints.state_targets`), the upper-end deviation e ``(k,)`` [m], the row compliances, and the
+    `jaxhoist.kkt.KKTFactor` of the step matrix M + gamma' dt C + beta' dt^2 K and, for
     short ropes (n <= ``kkt.DENSE_ROPE_MAX``), the dense [C | K] rope blocks of the load
-    (:func:`jaxhoist.assembly.load_matrix`) (both None when not asked for). They depend on
+    (`jaxhoist.assembly.load_matrix`) (both None when not asked for). They depend on
     parameters, l, v, a and dt only: under ``vmap`` over drive deviations they are unbatched,
     computed once for the whole batch."""
 
@@ -110,11 +110,11 @@ class Frame(NamedTuple):
 
 class Plan(NamedTuple):
     """What grid step i -> i + 1 needs that depends on time (and the design) but not on the
-    state: computed ahead for several steps at once (:func:`plan`, vectorised over steps by the
+    state: computed ahead for several steps at once (`plan`, vectorised over steps by the
     driver), so assembly and factorisation run as a few large kernels instead of per step.
 
     Attributes:
-        frame: :class:`Frame` at t_{i+1} (left limit of a(t)), with the step factor.
+        frame: `Frame` at t_{i+1} (left limit of a(t)), with the step factor.
         jump: a(t) jumps at t_{i+1} (the integrator restarts there).
         inside: A jump of a(t) lies strictly inside (t_i, t_{i+1}) (the step is split).
     """
@@ -143,9 +143,9 @@ class Context(NamedTuple):
 def prepare(
     params, profile, dev, cfg: SolverConfig, batch_axis: str | None = None, shared: bool = False, split: bool = True
 ):
-    """The run's :class:`Context` and the deviation broadcast to the ropes.
+    """The run's `Context` and the deviation broadcast to the ropes.
 
-    ``split``: some grid step may contain a jump of a(t) (:func:`steps_split`; static).
+    ``split``: some grid step may contain a jump of a(t) (`steps_split`; static).
     """
     layout = Layout(params.n_ropes, cfg.n_elements, 0 if params.equaliser is None else params.n_ropes)
     jumps = jnp.sort(jnp.asarray(profile.jump_times, dtype=jnp.float64).reshape(-1))
@@ -159,7 +159,7 @@ def any_design(pred, ctx: Context):
 
     Under ``vmap`` a batched predicate turns the cond into a select that evaluates the rare
     branch at every step for every design. Inside a batch with a named axis
-    (``ctx.batch_axis``, as :func:`jaxhoist.sweep` runs it) the predicate becomes "any design
+    (``ctx.batch_axis``, as `jaxhoist.sweep` runs it) the predicate becomes "any design
     needs it" (a ``psum`` over the axis: unbatched), so the cond stays a branch; the branch
     itself then applies per design with ``where`` on ``pred``.
     """
@@ -169,9 +169,9 @@ def any_design(pred, ctx: Context):
 
 
 def frame(params, profile, dev, cfg: SolverConfig, ctx: Context, t, dt, side: int, factored: bool = True) -> Frame:
-    """The :class:`Frame` at ``t`` [s] for a step of ``dt`` [s]; ``side``: limit of a(t).
+    """The `Frame` at ``t`` [s] for a step of ``dt`` [s]; ``side``: limit of a(t).
 
-    ``factored``: also factor the step matrix (:func:`jaxhoist.kkt.factor`).
+    ``factored``: also factor the step matrix (`jaxhoist.kkt.factor`).
     """
     l, v, a = profile.kinematics(t, side)
     e, de, dde = dev.displacement(l, v, a, profile.start_length, params.R)
@@ -192,7 +192,7 @@ def frame(params, profile, dev, cfg: SolverConfig, ctx: Context, t, dt, side: in
 
 
 def state_rows(params, ctx: Context, fr: Frame, mask, stop) -> cons.ConstraintRows:
-    """The step's :class:`jaxhoist.constraints.ConstraintRows` for a state's masks."""
+    """The step's `jaxhoist.constraints.ConstraintRows` for a state's masks."""
     return cons.ConstraintRows(
         ctx.G, cons.state_targets(params, fr.b, stop), cons.state_weights(params, mask, stop), fr.comp
     )
@@ -206,7 +206,7 @@ def jumps_at(profile, t):
 
 
 def plan(params, profile, dev, cfg: SolverConfig, ctx: Context, i, factored: bool = True) -> Plan:
-    """The :class:`Plan` of grid step ``i`` -> ``i + 1`` (t = i dt)."""
+    """The `Plan` of grid step ``i`` -> ``i + 1`` (t = i dt)."""
     dt = cfg.dt
     t0, t1 = i * dt, (i + 1) * dt
     inside = jnp.any((ctx.jumps > t0 + JUMP_TOLERANCE) & (ctx.jumps < t1 - JUMP_TOLERANCE))
@@ -214,10 +214,10 @@ def plan(params, profile, dev, cfg: SolverConfig, ctx: Context, i, factored: boo
 
 
 def plans(params, profile, dev, cfg: SolverConfig, ctx: Context, i0, count: int) -> Plan:
-    """The :class:`Plan` of the ``count`` grid steps from ``i0``, stacked ``(count, ...)``.
+    """The `Plan` of the ``count`` grid steps from ``i0``, stacked ``(count, ...)``.
 
     Kinematics and assembly are vmapped over the steps; the step matrices are then factored
-    together (:func:`jaxhoist.kkt.factor` of the stack), steps and ropes forming one long
+    together (`jaxhoist.kkt.factor` of the stack), steps and ropes forming one long
     minor batch axis of the elimination: a few large, vectorised kernels for many steps.
     """
     pl = jax.vmap(lambda j: plan(params, profile, dev, cfg, ctx, i0 + j, factored=False))(jnp.arange(count))
@@ -233,7 +233,7 @@ def restart_accelerations(
 ):
     """Accelerations and multipliers consistent with (Q, V) at the frame's instant.
 
-    ``mass_factor``: the :class:`jaxhoist.kkt.KKTFactor` of the frame's M (None: formed here).
+    ``mass_factor``: the `jaxhoist.kkt.KKTFactor` of the frame's M (None: formed here).
     ``stop``: the equaliser's stop mask ``(k,)`` (None without an equaliser).
     """
     system, w = smooth_contact_system(params, cfg, ctx.G, fr.system, Q, fr.length, mask)
@@ -249,8 +249,8 @@ def substep(
 ) -> State:
     """One constrained step of length ``dt`` [s] ending at ``t1`` [s]: step, masks, impact, restart.
 
-    ``fr``, ``jump``: the step's :class:`Frame` (left limit at ``t1``, factored) and whether
-    a(t) jumps at ``t1``, when already computed (:class:`Plan`); None: computed here.
+    ``fr``, ``jump``: the step's `Frame` (left limit at ``t1``, factored) and whether
+    a(t) jumps at ``t1``, when already computed (`Plan`); None: computed here.
     """
     G = ctx.G
     co = coefficients(cfg)
@@ -321,7 +321,7 @@ def substep(
 def step(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, i, pl: Plan | None = None) -> State:
     """Grid step ``i`` -> ``i + 1`` (t = i dt), split at every jump of a(t) strictly inside it.
 
-    ``pl``: the step's :class:`Plan` when computed ahead (:func:`plan`); None: computed here.
+    ``pl``: the step's `Plan` when computed ahead (`plan`); None: computed here.
     """
     dt = cfg.dt
     t0 = i * dt
@@ -366,7 +366,7 @@ def sample(params, profile, dev, cfg: SolverConfig, ctx: Context, state: State, 
 def initial_state(params, profile, dev, cfg: SolverConfig, ctx: Context) -> State:
     """Static equilibrium (or Q = 0) at t = 0, then consistent accelerations at t = 0+.
 
-    All solves are structured (:mod:`jaxhoist.kkt`, no LAPACK anywhere in a run: a batched
+    All solves are structured (`jaxhoist.kkt`, no LAPACK anywhere in a run: a batched
     LAPACK LU under ``vmap`` can deadlock XLA's CPU thread pool). K alone, at the static start,
     is far less well conditioned than the step matrix: one step of iterative refinement brings
     the unpivoted solve to round-off (it then agrees with the dense pivoted LU to ~1e-13).

@@ -1,12 +1,12 @@
 """Where the time of a simulation step goes (``jaxhoist simulate --timing``, ``python -m benchmarks --timing``).
 
-The time loop (:mod:`jaxhoist.driver`) plans groups of steps ahead: the assembly and the
+The time loop (`jaxhoist.driver`) plans groups of steps ahead: the assembly and the
 factorisation of a group's step matrices run vectorised over its steps (and, in a sweep whose
 designs share parameters, once for the whole batch); each step then solves with its factor and
 updates the state. The split measured here follows that structure, per (batched) step:
 
 - ``assemble``: kinematics, deviation and assembly of a plan group, per step;
-- ``factor``: the factorisations (:func:`jaxhoist.kkt.factor`, and the dense load blocks) of
+- ``factor``: the factorisations (`jaxhoist.kkt.factor`, and the dense load blocks) of
   a plan group, per step;
 - ``solve_kkt``: one structured KKT solve with a given factor (all designs of the batch);
 - ``step``: one step of the driver's loop (plans amortised, recording of every
@@ -55,7 +55,7 @@ def time_step(
 
 
 def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: int = 200):
-    """:func:`time_step` and the run's ``Result`` (the CLI writes it)."""
+    """`time_step` and the run's ``Result`` (the CLI writes it)."""
     check_inputs(params, profile, deviation, cfg)
     if not (is_int(repeats) and repeats >= 1):
         raise ValueError(f"repeats = {repeats!r} must be an integer >= 1")
@@ -85,11 +85,11 @@ def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: in
 def time_batched_step(
     params: HoistParams, profile, deviations: DriveDeviation, config: SolverConfig | None = None, *, repeats: int = 20
 ) -> dict:
-    """:func:`time_step` for one batched step of a sweep (:func:`jaxhoist.sweep` inputs, one chunk).
+    """`time_step` for one batched step of a sweep (`jaxhoist.sweep` inputs, one chunk).
 
     Any leaf of ``params`` / ``deviations`` may carry the batch axis (see
-    :func:`jaxhoist.batch.batch_axes`); designs sharing parameters share assembly and
-    factorisation, as in :func:`jaxhoist.sweep`. Adds ``batch`` (B), ``shared``,
+    `jaxhoist.batch.batch_axes`); designs sharing parameters share assembly and
+    factorisation, as in `jaxhoist.sweep`. Adds ``batch`` (B), ``shared``,
     ``us_per_design_step`` (``us_per_call`` / B) and ``kflop`` (XLA's cost analysis of each
     piece, per batched step; ``step``: planned share plus one common-path step, both branches of
     the rare restart/impact branch counted as XLA's cost analysis counts them).
@@ -102,7 +102,7 @@ def time_batched_step(
 
 
 def split_step(params, profile, dev, cfg: SolverConfig, batch=None, repeats: int = 20) -> dict:
-    """The per-step split of :func:`time_step` (``batch`` None) or :func:`time_batched_step`
+    """The per-step split of `time_step` (``batch`` None) or `time_batched_step`
     (``batch`` = ``(p_axes, d_axes, B)``)."""
     is_none = lambda x: x is None
     if batch is None:

@@ -42,7 +42,7 @@ def mm(a, b, unroll: bool = False):
 
 
 def mm_blocks(a, b, unroll: bool = False):
-    """:func:`mm` for each block of a tridiagonal: ``(m, p, q, *b) x (m, q, r, *b) -> (m, p, r, *b)``."""
+    """`mm` for each block of a tridiagonal: ``(m, p, q, *b) x (m, q, r, *b) -> (m, p, r, *b)``."""
     if not unroll:
         return jnp.sum(a[:, :, :, None] * b[:, None, :, :], axis=2)
     out = a[:, :, 0, None] * b[:, None, 0]
@@ -92,7 +92,7 @@ def gauss_jordan(A, B):
 
 
 def _gauss_jordan_blocks(A, B):
-    """:func:`gauss_jordan` on every block: ``(h, s, s, *b)``, ``(h, s, r, *b)`` -> ``(h, s, r, *b)``."""
+    """`gauss_jordan` on every block: ``(h, s, s, *b)``, ``(h, s, r, *b)`` -> ``(h, s, r, *b)``."""
     s = A.shape[1]
     M = jnp.concatenate([A, B], axis=2)
     for i in range(s):
@@ -143,7 +143,7 @@ def solve_pivoted(A, B):
 
 
 def inverse(A):
-    """Inverse of batches of small matrices ``(s, s, *batch)`` (:func:`gauss_jordan`)."""
+    """Inverse of batches of small matrices ``(s, s, *batch)`` (`gauss_jordan`)."""
     return gauss_jordan(A, identity(A.shape[0], A.shape[2:], A.dtype))
 
 
@@ -174,7 +174,7 @@ class CyclicFactor(NamedTuple):
     """Block cyclic reduction of a block-tridiagonal matrix, ready for any right-hand side.
 
     Attributes:
-        levels: One :class:`Level` per reduction, finest first (``ceil(log2 m)`` of them).
+        levels: One `Level` per reduction, finest first (``ceil(log2 m)`` of them).
         last: Inverse of the single block left after the last level ``(s, s, *batch)``.
 
     The number of blocks of each level (and the padding of odd counts with a decoupled
@@ -207,10 +207,10 @@ def cyclic_factor(L, D, U, unroll: bool = False) -> CyclicFactor:
         L, D, U: ``(m, s, s, *batch)``. Block Gauss elimination without pivoting: the blocks
             must be diagonally dominant or positive-definite-like (rope matrices with the upper
             end fixed: mass plus stiffness, or either alone).
-        unroll: Unrolled products (:func:`mm`): faster, larger program.
+        unroll: Unrolled products (`mm`): faster, larger program.
 
     Returns:
-        The :class:`CyclicFactor`: ``ceil(log2 m)`` vectorised levels, O(m) work, no loop over
+        The `CyclicFactor`: ``ceil(log2 m)`` vectorised levels, O(m) work, no loop over
         blocks.
     """
     levels = []
@@ -233,10 +233,10 @@ def cyclic_factor(L, D, U, unroll: bool = False) -> CyclicFactor:
 
 
 def cyclic_solve(factor: CyclicFactor, B, unroll: bool = False):
-    """Solve with a :func:`cyclic_factor`: ``B`` ``(m, s, r, *batch)`` -> X of the same shape.
+    """Solve with a `cyclic_factor`: ``B`` ``(m, s, r, *batch)`` -> X of the same shape.
 
     The factor's batch axes broadcast against ``B``'s (one factor, many right-hand sides).
-    ``unroll``: see :func:`mm`.
+    ``unroll``: see `mm`.
     """
     return _apply(factor.levels, factor.last, B, unroll)
 
