@@ -21,7 +21,7 @@ from .progress import Progress
 from .result import Result
 from .solver import SolverConfig
 
-#: Name of the vmapped design axis (lets rare branches stay branches, see stepping.any_design).
+#: Name of the vmapped design axis (lets rare branches stay branches, see frames.any_design).
 AXIS = "designs"
 
 

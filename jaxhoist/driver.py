@@ -10,19 +10,20 @@ import numpy as np
 
 from ._pytree import is_concrete
 from .deviation import DriveDeviation
+from .frames import plans, prepare, steps_split
 from .params import HoistParams
 from .progress import Progress
 from .recording import accumulate, interval_start, reduce_interval
 from .result import Result, guard_gradients, raise_if_diverged
 from .solver import SolverConfig
-from .stepping import initial_state, plans, prepare, sample, step, steps_split
+from .stepping import initial_state, sample, step
 
 #: Jumps of a(t) closer together than this [s] (but not coincident) form a phase too short
 #: to resolve: the one-sided limits of a(t) are taken 1e-9 s from each jump.
 MIN_PHASE = 1e-6
 
 
-#: Most steps whose plans (`jaxhoist.stepping.plan`) are computed together: a record's
+#: Most steps whose plans (`jaxhoist.frames.plan`) are computed together: a record's
 #: ``record_every`` steps, or the largest divisor of it not above this (bounded memory).
 PLAN_GROUP_MAX = 50
 
@@ -72,9 +73,9 @@ def advance_impl(
     differentiation stores only the states at segment and record boundaries and recomputes
     the steps in between. The step index is scanned over (not carried), so time stays
     unbatched under ``vmap``. ``batch_axis``: the vmap axis name when this is one design of a
-    batch (see `jaxhoist.stepping.any_design`); ``shared``: the designs of that batch
-    share the parameters (see `jaxhoist.stepping.Context`); ``split``: some step may
-    contain a jump of a(t) (`jaxhoist.stepping.steps_split`; False leaves the split
+    batch (see `jaxhoist.frames.any_design`); ``shared``: the designs of that batch
+    share the parameters (see `jaxhoist.frames.Context`); ``split``: some step may
+    contain a jump of a(t) (`jaxhoist.frames.steps_split`; False leaves the split
     branch out of the program).
 
     Returns:
@@ -170,7 +171,7 @@ run = jax.jit(run_impl, static_argnames=("cfg", "n_records", "split"))
 
 
 def split_needed(profile, cfg: SolverConfig) -> bool:
-    """`jaxhoist.stepping.steps_split` over the run's steps (True when the length of the
+    """`jaxhoist.frames.steps_split` over the run's steps (True when the length of the
     run is not known here)."""
     if cfg.t_end is None and not is_concrete(profile):
         return True

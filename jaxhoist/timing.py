@@ -32,11 +32,12 @@ from . import constraints as cons
 from .batch import AXIS, batch_axes
 from .deviation import DriveDeviation
 from .driver import advance_impl, check_inputs, n_records, plan_group, run, start_impl
+from .frames import plan, plans, prepare, state_rows
 from .kkt import factor, solve_factored
 from .newmark import alpha_predict, dynamic_load, step_matrix
 from .params import HoistParams
 from .solver import SolverConfig, coefficients, is_int
-from .stepping import plan, plans, prepare, sample, state_rows
+from .stepping import sample
 
 EPS = 1e-300  # eps * (previous output): a data dependency without numerical effect
 

@@ -33,10 +33,11 @@ from . import constraints as cons
 from ._pytree import Leaf, pytree_dataclass, static_field
 from .assembly import Layout, assemble, integral_basis, node_sum
 from .elements import gauss_legendre, shape
+from .frames import frame, prepare
 from .newmark import Kinematics, consistent_acceleration, newmark_coefficients
 from .newmark import step as newmark_step
 from .params import ROPE_FIELDS
-from .stepping import frame, initial_state, prepare, step
+from .stepping import initial_state, step
 
 MANUFACTURED_KINDS = ("wave", "quadratic")
 

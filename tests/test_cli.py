@@ -95,7 +95,7 @@ def test_simulate_timing_and_integrator_options(tmp_path, capsys, monkeypatch):
     assert main(argv) == 0
     text = capsys.readouterr().out
     for word in (
-        "stepping.plan",
+        "frames.plan",
         "kkt.factor",
         "kkt.solve_factored",
         "stepping.sample",

@@ -262,7 +262,7 @@ def test_interval_mean_recording(paper_params, paper_profile):
 
 
 def test_split_branch_only_where_a_jump_falls_inside_a_step():
-    from jaxhoist.stepping import JUMP_TOLERANCE, steps_split
+    from jaxhoist.frames import JUMP_TOLERANCE, steps_split
 
     prof = jh.TrapezoidalProfile()  # jumps at 0, 16, 96, 112 s
     assert not steps_split(prof, 1e-3, 112.0)  # all on the 1 ms grid

@@ -94,7 +94,7 @@ def print_timing(timing: dict, cfg: SolverConfig) -> None:
         f"jitted, {timing['repeats']} chained calls each (best of 5)"
     )
     labels = {
-        "assemble": "assembly of the step's plan (stepping.plan)",
+        "assemble": "assembly of the step's plan (frames.plan)",
         "factor": "factorisation (kkt.factor)",
         "solve_kkt": "KKT solve with the factor (kkt.solve_factored)",
         "rest": "rest of the step (predictor, mask, checks)",
