@@ -286,12 +286,12 @@ def _markdown(res):
         "process, with a timeout). Ratios first, absolute times as context.",
         "",
     ]
-    dates = res.get("dates", {})
-    if len(set(dates.values())) > 1:
+    dates, here = res.get("dates", {}), f"{m['date']} on {m['cpu']}"
+    if any(v != here for v in dates.values()):
         L += [
-            "Sections measured on other days (`--only` reruns): "
-            + ", ".join(f"{k} {v}" for k, v in sorted(dates.items()) if v != m["date"])
-            + ".",
+            "Sections kept from earlier runs (`--only` reruns the others), with the day and the machine they were "
+            "measured on: " + "; ".join(f"{k}: {v}" for k, v in sorted(dates.items()) if v != here) + ". Compare "
+            "numbers only within a section.",
             "",
         ]
     for name, render in (
@@ -513,7 +513,8 @@ def main(argv=None):
                 if key != "meta" and key not in names:
                     res[key] = value
                     if isinstance(value, (dict, list)):
-                        res.setdefault("dates", {})[key] = old.get("dates", {}).get(key, old["meta"]["date"])
+                        label = f"{old['meta']['date']} on {old['meta']['cpu']}"
+                        res.setdefault("dates", {})[key] = old.get("dates", {}).get(key, label)
     for name in names:
         # Each section in a fresh process: isolates compile caches and, with a timeout, the
         # occasional stall of XLA's CPU runtime seen in long multi-compile sessions here.
@@ -538,7 +539,7 @@ def main(argv=None):
             "compile_s": float("nan"),
         }
     for name in names:
-        res.setdefault("dates", {})[name] = res["meta"]["date"]
+        res.setdefault("dates", {})[name] = f"{res['meta']['date']} on {res['meta']['cpu']}"
     out_json.write_text(json.dumps(res, indent=2))
     (HERE / ("RESULTS_quick.md" if q else "RESULTS.md")).write_text(_markdown(res))
     print(_markdown(res))

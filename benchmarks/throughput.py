@@ -81,11 +81,11 @@ def throughput(quick: bool) -> dict:
         r["full_descents_per_min"] = 60.0 / (r["us_per_design_step"] * 1e-6 * 112_000)
     out["rows"] = rows
 
-    # The split of one step: single, a deviation batch and a parameter batch.
+    # The split of one batched step: a deviation batch and a parameter batch (the split of one
+    # design's step: `jaxhoist simulate --timing`).
     split_cfg = jh.SolverConfig(t_end=t_end, record_every=10)
     B_dev, B_par = (64, 8) if quick else (256, 64)
     out["split"] = {
-        "single": _split(timing.time_batched_step(P, PROFILE, deviations(1, *TIGHT), split_cfg), 1),
         f"deviation sweep B = {B_dev}": _split(
             timing.time_batched_step(P, PROFILE, deviations(B_dev, *TIGHT), split_cfg), B_dev
         ),
