@@ -245,7 +245,10 @@ def test_interval_mean_recording(paper_params, paper_profile):
         ref = x[1:].reshape((20, 10) + x.shape[1:]).mean(axis=1)
         np.testing.assert_allclose(m[1:], ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max(), err_msg=name)
     res = np.asarray(point.constraint_residual)[1:].reshape(20, 10).max(axis=1)
-    np.testing.assert_allclose(np.asarray(mean.constraint_residual)[1:], res, rtol=1e-9, atol=1e-18)
+    # Pure round-off (~3e-18 m) in both runs, whose programs round differently (plans of 1 and of
+    # 10 steps at once): the interval maximum agrees with the steps' maximum to that level.
+    assert res.max() < 1e-15
+    np.testing.assert_allclose(np.asarray(mean.constraint_residual)[1:], res, rtol=0, atol=1e-16)
     # Booleans: slack if any step of the interval was slack, valid only if all steps were.
     from jaxhoist.recording import accumulate, interval_start, reduce_interval
 

@@ -245,14 +245,23 @@ def test_structured_solve_matches_dense_with_equaliser_rows():
 @pytest.mark.slow
 def test_without_equaliser_identical_to_the_snapshot():
     # tests/data/no_equaliser_reference.npz: written by the code before the equaliser existed
-    # (main at commit 27da32e). On the machine that wrote it the arrays are bit-identical; the
-    # tolerance only allows another CPU's last-bit rounding.
+    # (main at commit 27da32e). Bit-identical on the machine that wrote it, with the program of
+    # that commit; the tolerance allows another CPU's rounding and that of today's program,
+    # which leaves out the (never taken) split branch of steps that contain a jump of a(t):
+    # see below.
     ref = np.load(Path(__file__).parent / "data" / "no_equaliser_reference.npz")
     cfg = jh.SolverConfig(n_elements=3, dt=2e-3, t_end=2.0, record_every=5)
     res = jh.simulate(PAPER, PROFILE, jh.DriveDeviation.paper(xi=0.0015), cfg)
     assert res.equaliser_stroke is None
     for name in ref.files:
-        np.testing.assert_allclose(np.asarray(getattr(res, name)), ref[name], rtol=1e-13, atol=1e-30, err_msg=name)
+        got = np.asarray(getattr(res, name))
+        if name == "constraint_residual":  # round-off itself (~1e-17 m): only its size carries over
+            assert got.max() < 1e-15
+            continue
+        # Measured: 1.5e-13 relative on the tensions, 2e-11 of its peak on the conveyance's
+        # acceleration (a second derivative).
+        atol = 1e-10 * np.abs(ref[name]).max()
+        np.testing.assert_allclose(got, ref[name], rtol=1e-10, atol=atol, err_msg=name)
 
 
 def test_equaliser_validation_and_params():
