@@ -57,7 +57,8 @@ def throughput(quick: bool) -> dict:
     """All throughput measurements (a JSON-able dict)."""
     from .numpy_peer import Model
 
-    t_end = 0.1 if quick else 0.5
+    # Long enough that the fixed cost of a call (validation, the initial state) is small.
+    t_end = 0.1 if quick else 2.0
     cfg = jh.SolverConfig(t_end=t_end, record_every=10)
     steps = round(t_end / cfg.dt)
     dev1 = jh.DriveDeviation.paper(xi=5e-4)
@@ -116,7 +117,7 @@ def throughput(quick: bool) -> dict:
 
     if not quick:
         with tempfile.TemporaryDirectory() as tmp:
-            cmd = [sys.executable, "-m", "jaxhoist", "tolerance", "--limit", "0.10", "--samples", "64"]
+            cmd = [sys.executable, "-m", "jaxhoist.cli", "tolerance", "--limit", "0.10", "--samples", "64"]
             cmd += ["--out", str(Path(tmp) / "tolerance.json")]
             t0 = time.perf_counter()
             proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -124,6 +125,7 @@ def throughput(quick: bool) -> dict:
                 "command": "jaxhoist tolerance --limit 0.10 --samples 64",
                 "wall_s": time.perf_counter() - t0,
                 "returncode": proc.returncode,
+                "stderr_tail": proc.stderr.strip().splitlines()[-1:] if proc.returncode else [],
             }
     return out
 
