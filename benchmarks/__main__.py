@@ -510,7 +510,7 @@ def main(argv=None):
         if out_json.exists():  # keep the other sections of the last run, each with its date
             old = json.loads(out_json.read_text())
             for key, value in old.items():
-                if key != "meta" and key not in names:
+                if key not in ("meta", "dates") and key not in names:
                     res[key] = value
                     if isinstance(value, (dict, list)):
                         label = f"{old['meta']['date']} on {old['meta']['cpu']}"

@@ -10,7 +10,7 @@ The conveyance DOFs and the pistons are the "small" DOFs of the structured solve
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -286,7 +286,9 @@ def assemble(
     basis = integral_basis(n) if basis is None else basis
     l, v, a = length, velocity, acceleration
     # Integrals a formulation does not use are dead code that XLA removes.
-    ints = {name: sum(_monomial(m, l, v, a) * basis[(name, m)] for m in monos) for name, monos in _MONOMIALS.items()}
+    ints: dict[str, Any] = {
+        name: sum(_monomial(m, l, v, a) * basis[(name, m)] for m in monos) for name, monos in _MONOMIALS.items()
+    }
     A = Integrals(**ints)
     ropes = {name: getattr(params, name) for name in ROPE_FIELDS}
 

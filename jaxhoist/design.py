@@ -5,8 +5,9 @@ iteration on the smooth tension-imbalance metric with exact derivatives by forwa
 differentiation (``jax.jvp``) through the whole descent. ``allocate_tolerances`` exploits
 that with tight ropes the model is *linear* in the drive deviation: e_i(t) is linear in
 (xi_i, kappa_i cos alpha_i, kappa_i sin alpha_i), so the tension history of any drum sample is
-an exact superposition of 3k + 1 simulated basis responses; the sampled 95th percentile is
-then optimised with optax and verified by re-simulating a fresh sample.
+an exact superposition of 3k + 1 simulated basis responses (`jaxhoist.superposition`, whose
+names this module re-exports); the sampled 95th percentile is then optimised with optax and
+verified by re-simulating a fresh sample.
 
 With a tension equaliser (``params.equaliser``, docs/equaliser.md) both work on the
 equalised hoist's imbalance; ``allocate_tolerances`` then also requires each drum to stay
@@ -15,7 +16,6 @@ within the stroke (`jaxhoist.stroke_design.max_stroke_xi` sizes xi against the s
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
@@ -32,9 +32,15 @@ from .motion import TrapezoidalProfile
 from .params import HoistParams
 from .roots import largest_feasible
 from .solver import SolverConfig
-
-#: Default solver settings for design: paper discretisation, ropes tight ("off"), records every 10 ms.
-DESIGN_CONFIG = SolverConfig(n_elements=5, dt=1e-3, record_every=10, slack="off")
+from .superposition import (
+    DESIGN_CONFIG,
+    TensionHistory,
+    basis_responses,
+    bound_rank,
+    sample_p95,
+    superpose,
+    uniform_draws,
+)
 
 
 class XiTolerance(NamedTuple):
@@ -73,6 +79,7 @@ def max_tolerable_xi(
     xi_max: float = 0.01,
     rtol: float = 1e-4,
     max_iter: int = 30,
+    basis=None,
 ) -> XiTolerance:
     """Largest xi (rope 2) whose peak tension imbalance stays within ``limit`` [-].
 
@@ -81,6 +88,11 @@ def max_tolerable_xi(
     bracket [lo, hi] with f(lo) <= 0 < f(hi) and replaced by bisection when they leave it.
     Stops when the bracket or the step is below ``rtol`` relative, or |f| < rtol * limit.
     With an equaliser (``params.equaliser``) the imbalance is that of the equalised hoist.
+
+    ``basis``: the `basis_responses` of the same hoist, profile and ``config`` with slack "off"
+    (no equaliser): each evaluation is then an exact superposition (the model is linear in the
+    deviation) instead of a descent, with the same result to round-off and no compilation of
+    the simulation's forward-mode program (``jaxhoist tolerance`` shares its allocation's basis).
     """
     if not (isinstance(limit, (int, float)) and 0 < limit < 1):
         raise ValueError(f"limit = {limit!r} must be a fraction in (0, 1), e.g. 0.10 for 10 %")
@@ -88,9 +100,27 @@ def max_tolerable_xi(
     profile = TrapezoidalProfile() if profile is None else profile
     k = params.n_ropes
 
-    def f(xi):
-        res = simulate(params, profile, radius_error_deviation(xi, kappa_s, k), config)
-        return metrics.tension_imbalance(res, smooth=True, settle=settle) - limit
+    if basis is None:
+
+        def f(xi):
+            res = simulate(params, profile, radius_error_deviation(xi, kappa_s, k), config)
+            return metrics.tension_imbalance(res, smooth=True, settle=settle) - limit
+
+    else:
+        if config.slack != "off" or params.equaliser is not None:
+            raise ValueError(
+                "max_tolerable_xi(basis=...) superposes tight, linear responses: it needs "
+                f'config.slack = "off" (got {config.slack!r}) and no equaliser (its stops are not linear)'
+            )
+        if getattr(basis, "tension_bottom", None) is None or basis.tension_bottom.shape[0] != 3 * k + 1:
+            raise ValueError(f"basis must be the {3 * k + 1} basis_responses of this {k}-rope hoist")
+
+        @jax.jit
+        def f(xi):
+            dev = radius_error_deviation(xi, kappa_s, k)
+            T = superpose(basis, dev.xi[None], dev.kappa_s[None], dev.alpha[None])  # (1, steps, k)
+            hist = TensionHistory(jnp.broadcast_to(basis.t[0], T.shape[:2]), T)
+            return metrics.tension_imbalance(hist, smooth=True, settle=settle)[0] - limit
 
     root = largest_feasible(f, xi_max, rtol, max_iter, limit)
     history = [(x, v + limit) for x, v in root.history]
@@ -162,114 +192,6 @@ class ToleranceAllocation(NamedTuple):
     bound_rank: int | None = None
 
 
-def _basis_deviations(k: int):
-    """The 3k + 1 unit deviations: none, xi_i = 1, kappa_i = 1 at alpha = 0, at alpha = pi/2."""
-    lobes = jnp.arange(1, k + 1, dtype=jnp.float64)
-    eye = jnp.eye(k)
-    zero = jnp.zeros((k,))
-    rows = [(zero, zero, zero)]
-    rows += [(zero, zero, eye[i]) for i in range(k)]
-    rows += [(eye[i], zero, zero) for i in range(k)]
-    rows += [(eye[i], jnp.full((k,), jnp.pi / 2), zero) for i in range(k)]
-    kap, alp, xi = (jnp.stack(c) for c in zip(*rows))
-    return DriveDeviation(kappa_s=kap, lobes=jnp.broadcast_to(lobes, kap.shape), alpha=alp, xi=xi)
-
-
-def basis_responses(params=None, profile=None, config: SolverConfig = DESIGN_CONFIG, progress=False):
-    """Simulate the 3k + 1 basis responses (slack "off", an equaliser's stops out of reach:
-    exactly linear). Returns the Result."""
-    params = HoistParams.paper() if params is None else params
-    profile = TrapezoidalProfile() if profile is None else profile
-    devs = _basis_deviations(params.n_ropes)
-    return sweep(eqm.unlimited(params), profile, devs, config.replace(slack="off"), progress=progress)
-
-
-def superpose(basis, xi, kappa, alpha, field: str = "tension_bottom"):
-    """Bottom tensions ``(S, steps, k)`` [N] of drum samples from the basis responses (exact, tight).
-
-    ``xi``, ``kappa``, ``alpha``: ``(S, k)``. e_i = kappa_i R sin(p + alpha_i) + xi_i s is linear in
-    (xi_i, kappa_i cos alpha_i, kappa_i sin alpha_i). ``field``: any linear output of the
-    basis ``(3k + 1, steps, k)``, e.g. "equaliser_stroke" [m] (the stops out of reach).
-    """
-    T = getattr(basis, field)  # (3k+1, steps, k)
-    k = xi.shape[-1]
-    T0 = T[0]
-    dxi, dc, ds = T[1 : k + 1] - T0, T[k + 1 : 2 * k + 1] - T0, T[2 * k + 1 :] - T0
-    coef = (xi, kappa * jnp.cos(alpha), kappa * jnp.sin(alpha))
-    return T0 + sum(jnp.einsum("si,itr->str", c, d) for c, d in zip(coef, (dxi, dc, ds)))
-
-
-class _Tension(NamedTuple):
-    t: jnp.ndarray
-    tension_bottom: jnp.ndarray
-
-
-def uniform_draws(key, samples: int, k: int):
-    """Reparameterised drum draws ``(u, v, alpha)``, each ``(samples, k)``: u ~ U(-1, 1) scales the
-    radius tolerance, v ~ U(0, 1) the roundness tolerance, alpha ~ U(0, 2 pi) the phase."""
-    ku, kv, ka = jax.random.split(key, 3)
-    return (
-        jax.random.uniform(ku, (samples, k), minval=-1.0, maxval=1.0),
-        jax.random.uniform(kv, (samples, k)),
-        jax.random.uniform(ka, (samples, k), maxval=2 * jnp.pi),
-    )
-
-
-def sample_p95(
-    basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, q=0.95, rank=None, stroke=None, limit=None
-):
-    """95th percentile of the imbalance over reparameterised drum draws (differentiable).
-
-    With ``stroke`` [m] (an equaliser's) and ``limit`` [-], each drum's value is the larger of
-    its imbalance and limit x peak_t,i |y_i| / stroke: the percentile is within ``limit`` when
-    the drums meet the imbalance limit and stay within the stroke.
-
-    Args:
-        basis: `basis_responses`. t_xi, t_kappa: Tolerances [-]. draws: `uniform_draws`.
-        settle: Settling time [s]. smooth: Smooth maximum over time (differentiable).
-        q: The quantile.
-        rank: When given, return the ``rank``-th smallest imbalance instead of the sample
-            quantile (an order-statistics bound, `bound_rank`).
-        stroke, limit: See above (both or neither).
-
-    Returns:
-        ``(quantile or bound, imbalances (S,))``.
-    """
-    u, v, alpha = draws
-    T = superpose(basis, t_xi * u, t_kappa * v, alpha)
-    t = jnp.broadcast_to(basis.t[0], T.shape[:2])
-    imb = metrics.tension_imbalance(_Tension(t, T), smooth=smooth, settle=settle)
-    if stroke is not None:
-        y = superpose(basis, t_xi * u, t_kappa * v, alpha, "equaliser_stroke")
-        imb = jnp.maximum(imb, limit * jnp.max(jnp.abs(y), axis=(-2, -1)) / stroke)
-    if rank is not None:
-        return jnp.sort(imb)[rank - 1], imb
-    return jnp.quantile(imb, q), imb
-
-
-def bound_rank(n: int, q: float = 0.95, confidence: float = 0.95) -> int:
-    """The order statistic that bounds a quantile from above with a given confidence.
-
-    The r-th smallest of n independent draws exceeds the q-quantile with probability
-    P(Binomial(n, q) <= r - 1); the smallest r for which that reaches ``confidence`` is
-    returned (distribution-free). For q = confidence = 0.95 it needs n >= 59; at n = 64 it is
-    the sample maximum (r = 64).
-
-    Raises:
-        ValueError: When n draws cannot give that confidence.
-    """
-    cdf = 0.0
-    for j in range(n):
-        cdf += math.comb(n, j) * q**j * (1.0 - q) ** (n - j)
-        if cdf >= confidence:
-            return j + 1
-    need = math.ceil(math.log(1.0 - confidence) / math.log(q))
-    raise ValueError(
-        f"samples = {n} cannot bound the {100 * q:g} % quantile with {100 * confidence:g} % confidence; "
-        f"use samples >= {need} (or confidence=None to constrain the sample quantile itself)"
-    )
-
-
 def allocate_tolerances(
     limit: float = 0.10,
     c_xi: float = 1.0,
@@ -285,6 +207,7 @@ def allocate_tolerances(
     settle: float = metrics.SETTLE,
     progress: bool = False,
     confidence: float | None = 0.95,
+    basis=None,
 ) -> ToleranceAllocation:
     """Tolerances (t_xi, t_kappa) minimising c_xi / t_xi + c_kappa / t_kappa subject to a
     bound on the P95 of the imbalance over ``samples`` fixed reparameterised drums.
@@ -306,6 +229,9 @@ def allocate_tolerances(
     and limit x peak |y_i| / stroke (the smallest stroke; `sample_p95`): the allocation keeps
     the drums within the imbalance limit and within the stroke. The basis runs without stops
     (linear); the verification runs the full model, where a drum at a stop scores ``limit``.
+
+    ``basis``: the `basis_responses` of the same case when already computed (None: computed
+    here).
     """
     if not (isinstance(limit, (int, float)) and 0 < limit < 1):
         raise ValueError(f"limit = {limit!r} must be a fraction in (0, 1)")
@@ -320,17 +246,23 @@ def allocate_tolerances(
     params = HoistParams.paper() if params is None else params
     profile = TrapezoidalProfile() if profile is None else profile
     k = params.n_ropes
-    basis = basis_responses(params, profile, config, progress=progress)
+    if basis is None:
+        basis = basis_responses(params, profile, config, progress=progress)
+    elif getattr(basis, "tension_bottom", None) is None or basis.tension_bottom.shape[0] != 3 * k + 1:
+        raise ValueError(f"basis must be the {3 * k + 1} basis_responses of this {k}-rope hoist")
+    # Every evaluation on the basis is one compiled call (op by op, the 80 or so evaluations
+    # of the bisection and the history cost ~0.3 s each).
+    p95_at = jax.jit(sample_p95, static_argnames=("settle", "smooth", "q", "rank", "stroke", "limit"))
     draws = uniform_draws(jax.random.PRNGKey(seed), samples, k)
     # With an equaliser each drum must also stay within the (smallest) stroke.
     within = {} if params.equaliser is None else {"stroke": float(jnp.min(params.equaliser.stroke)), "limit": limit}
 
     def p95(log_t):  # the constrained value: the sample P95 or its upper confidence bound
-        return sample_p95(basis, jnp.exp(log_t[0]), jnp.exp(log_t[1]), draws, settle, rank=rank, **within)[0]
+        return p95_at(basis, jnp.exp(log_t[0]), jnp.exp(log_t[1]), draws, settle, rank=rank, **within)[0]
 
     # Start from tolerances that put each alone at half the limit (linear scaling).
-    g_xi = float(sample_p95(basis, 1e-4, 1e-12, draws, settle, rank=rank, **within)[0]) / 1e-4
-    g_ka = float(sample_p95(basis, 1e-12, 1e-4, draws, settle, rank=rank, **within)[0]) / 1e-4
+    g_xi = float(p95_at(basis, 1e-4, 1e-12, draws, settle, rank=rank, **within)[0]) / 1e-4
+    g_ka = float(p95_at(basis, 1e-12, 1e-4, draws, settle, rank=rank, **within)[0]) / 1e-4
     log_t = jnp.log(jnp.array([0.5 * limit / g_xi, 0.5 * limit / g_ka]))
     cost = lambda lt: c_xi / jnp.exp(lt[0]) + c_kappa / jnp.exp(lt[1])
     cost0 = float(cost(log_t))
@@ -367,9 +299,9 @@ def allocate_tolerances(
     log_t = log_t + lo
     t_xi, t_kappa = (float(x) for x in jnp.exp(log_t))
     bound = float(p95(log_t))
-    p = float(sample_p95(basis, t_xi, t_kappa, draws, settle, **within)[0])
+    p = float(p95_at(basis, t_xi, t_kappa, draws, settle, **within)[0])
     fresh = uniform_draws(jax.random.PRNGKey(seed + 2), 16 * samples, k)
-    fresh_p95 = float(sample_p95(basis, t_xi, t_kappa, fresh, settle, smooth=False, **within)[0])
+    fresh_p95 = float(p95_at(basis, t_xi, t_kappa, fresh, settle, smooth=False, **within)[0])
     v_p95 = v_err = None
     if verify:
         vd = uniform_draws(jax.random.PRNGKey(seed + 1), verify, k)
@@ -384,7 +316,7 @@ def allocate_tolerances(
         imb_sim = np.asarray(metrics.tension_imbalance(res, settle=settle))
         if within:  # the full model's stops cap |y| at the stroke: a drum that reaches one scores limit
             imb_sim = np.maximum(imb_sim, limit * np.asarray(eqm.peak_stroke(res)) / within["stroke"])
-        imb_sup = np.asarray(sample_p95(basis, t_xi, t_kappa, vd, settle, smooth=False, **within)[1])
+        imb_sup = np.asarray(p95_at(basis, t_xi, t_kappa, vd, settle, smooth=False, **within)[1])
         v_p95 = float(np.quantile(imb_sim, 0.95))
         v_err = float(np.abs(imb_sim - imb_sup).max())
     return ToleranceAllocation(

@@ -33,14 +33,16 @@ def plan_group(every: int) -> int:
     return max(g for g in range(1, min(every, PLAN_GROUP_MAX) + 1) if every % g == 0)
 
 
-def segment_plan(n: int) -> tuple[int, int, int]:
-    """Checkpoint segments for ``n`` records: ``(length, full segments, remainder)``.
+def segment_plan(n: int) -> tuple[int, int]:
+    """Checkpoint segments for ``n`` records: ``(length, segments)``.
 
-    ``length = ceil(sqrt(n))`` records per segment, ``n // length`` full segments and the rest
-    in one shorter segment: reverse-mode memory ~ 2 sqrt(n) states for any ``n`` (O(1) plan).
+    ``length = ceil(sqrt(n))`` records per segment and ``ceil(n / length)`` segments, the last
+    one padded with skipped records (fewer than ``length``): reverse-mode memory ~ 2 sqrt(n)
+    states for any ``n`` (O(1) plan), and one compiled copy of the segment (a shorter last
+    segment would be a second copy of the whole step program, and of its compile time).
     """
     seg = max(1, math.isqrt(n - 1) + 1) if n > 1 else 1
-    return seg, n // seg, n % seg
+    return seg, -(-n // seg)
 
 
 def start_impl(params, profile, dev, cfg: SolverConfig):
@@ -64,6 +66,7 @@ def advance_impl(
     batch_axis=None,
     shared: bool = False,
     split: bool = True,
+    count=None,
 ):
     """Advance ``n_records`` recording intervals from record index ``first``.
 
@@ -76,7 +79,9 @@ def advance_impl(
     batch (see `jaxhoist.frames.any_design`); ``shared``: the designs of that batch
     share the parameters (see `jaxhoist.frames.Context`); ``split``: some step may
     contain a jump of a(t) (`jaxhoist.frames.steps_split`; False leaves the split
-    branch out of the program).
+    branch out of the program); ``count``: advance only the first ``count`` (traced,
+    ``<= n_records``) of the ``n_records`` intervals, so that chunks of one compiled length
+    cover a run of any length (the records past ``count`` are zeros; None: all).
 
     Returns:
         ``(final state, records)`` with records ``(n_records, ...)``.
@@ -122,21 +127,27 @@ def advance_impl(
         s = steps(s, r)
         return s, sample(params, profile, dev, cfg, ctx, s, ((r + 1) * every) * cfg.dt)
 
+    seg, n_seg = segment_plan(n_records)
+    first = jnp.asarray(first, dtype=jnp.int64)
+    index = first + jnp.arange(n_seg * seg, dtype=jnp.int64)
+    padded = n_seg * seg != n_records or count is not None
+    if padded:
+        # Records past ``count`` (the padding of the last segment, the unused end of a chunk)
+        # are skipped: a cond on an unbatched flag, so the one compiled segment serves all.
+        stop = first + (n_records if count is None else jnp.minimum(count, n_records))
+        blank = jax.tree_util.tree_map(
+            lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(one_record, state, index[0])[1]
+        )
+
+        def maybe_record(s, r):
+            return jax.lax.cond(r < stop, one_record, lambda s, r: (s, blank), s, r)
+
     @jax.checkpoint
     def segment(s, rs):
-        return jax.lax.scan(one_record, s, rs)
+        return jax.lax.scan(maybe_record if padded else one_record, s, rs)
 
-    seg, n_full, rem = segment_plan(n_records)
-    first = jnp.asarray(first, dtype=jnp.int64)
-    index = first + jnp.arange(n_records, dtype=jnp.int64)
-    parts = []
-    if n_full:
-        state, recs = jax.lax.scan(segment, state, index[: n_full * seg].reshape(n_full, seg))
-        parts.append(jax.tree_util.tree_map(lambda x: x.reshape((n_full * seg,) + x.shape[2:]), recs))
-    if rem:
-        state, recs = segment(state, index[n_full * seg :])
-        parts.append(recs)
-    return state, jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0), *parts)
+    state, recs = jax.lax.scan(segment, state, index.reshape(n_seg, seg))
+    return state, jax.tree_util.tree_map(lambda x: x.reshape((n_seg * seg,) + x.shape[2:])[:n_records], recs)
 
 
 advance = jax.jit(advance_impl, static_argnames=("cfg", "n_records", "split"))
@@ -287,9 +298,10 @@ def run_chunked(params, profile, dev, cfg: SolverConfig, n_rec: int, chunks: int
     with Progress("simulating", n_rec) as bar:
         while done < n_rec:
             m = min(size, n_rec - done)
-            state, recs = advance(params, profile, dev, cfg, state, m, done, split=split)
+            # One compiled length for every chunk, the last one included (``count``).
+            state, recs = advance(params, profile, dev, cfg, state, size, done, split=split, count=m)
             jax.block_until_ready(recs)
-            parts.append(recs)
+            parts.append(jax.tree_util.tree_map(lambda x, m=m: x[:m], recs))
             done += m
             bar.update(done, f"t = {done * cfg.record_every * cfg.dt:8.2f} s")
     recs = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0), *parts)

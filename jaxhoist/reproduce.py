@@ -31,7 +31,8 @@ PAPER_XI = (0.0005, 0.001, 0.0015)
 
 @functools.cache
 def batched_calls(cfg: SolverConfig, n: int, split: bool = True):
-    """Compiled start and n-record advance over a leading deviation (case) axis.
+    """Compiled start and n-record advance (of its first ``count`` records) over a leading
+    deviation (case) axis.
 
     ``split``: see `jaxhoist.driver.advance_impl`.
 
@@ -40,8 +41,8 @@ def batched_calls(cfg: SolverConfig, n: int, split: bool = True):
     """
     start = jax.jit(lambda p, pr, d: jax.lax.map(lambda di: start_impl(p, pr, di, cfg), d))
     advance = jax.jit(
-        lambda p, pr, d, s, first: jax.lax.map(
-            lambda a: advance_impl(p, pr, a[0], cfg, a[1], n, first, split=split), (d, s)
+        lambda p, pr, d, s, first, count: jax.lax.map(
+            lambda a: advance_impl(p, pr, a[0], cfg, a[1], n, first, split=split, count=count), (d, s)
         )
     )
     return start, advance
@@ -67,9 +68,10 @@ def simulate_cases(params, profile, deviations, cfg: SolverConfig, progress: boo
     with Progress(f"simulating {n_cases} cases", n_rec, enabled=progress) as bar:
         while done < n_rec:
             m = min(size, n_rec - done)
-            state, recs = batched_calls(cfg, m, split)[1](params, profile, deviations, state, done)
+            # One compiled length for every chunk, the last one included (``count``).
+            state, recs = batched_calls(cfg, size, split)[1](params, profile, deviations, state, done, m)
             jax.block_until_ready(recs)
-            parts.append(recs)
+            parts.append(jax.tree_util.tree_map(lambda x, m=m: x[:, :m], recs))
             done += m
             bar.update(done)
     recs = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=1), *parts)

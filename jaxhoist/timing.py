@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from . import constraints as cons
 from .batch import AXIS, batch_axes
 from .deviation import DriveDeviation
-from .driver import advance_impl, check_inputs, n_records, plan_group, run, start_impl
+from .driver import advance_impl, check_inputs, n_records, plan_group, run, split_needed, start_impl
 from .frames import plan, plans, prepare, state_rows
 from .kkt import factor, solve_factored
 from .newmark import alpha_predict, dynamic_load, step_matrix
@@ -63,7 +63,7 @@ def time_step_and_run(params, profile, deviation, cfg: SolverConfig, repeats: in
     n_rec = n_records(profile, cfg)
     out = split_step(params, profile, deviation, cfg, None, repeats)
     t0 = time.perf_counter()
-    compiled = run.lower(params, profile, deviation, cfg, n_rec).compile()
+    compiled = run.lower(params, profile, deviation, cfg, n_rec, split=split_needed(profile, cfg)).compile()
     compile_s = time.perf_counter() - t0
     runs: list = []
 

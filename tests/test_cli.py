@@ -227,21 +227,27 @@ def test_tolerance_takes_the_case_file(tmp_path, capsys, monkeypatch):
 
     seen = {}
 
-    def fake_xi(limit, kappa_s, params, profile, config):
-        seen["xi"] = (params, profile, config)
+    def fake_basis(params, profile, config, progress=False):
+        seen["basis"] = object()
+        return seen["basis"]
+
+    def fake_xi(limit, kappa_s, params, profile, config, basis=None):
+        seen["xi"] = (params, profile, config, basis)
         return design.XiTolerance(1e-3, True, 0.01, 3, [(0.0, 0.01)], "fake: xi <= 0.001")
 
     def fake_alloc(limit, **kw):
         seen["alloc"] = kw
         return design.ToleranceAllocation(1e-3, 2e-3, 3.0, 0.09, limit, 0.095, 0.092, 1e-4, [(0, 3.0, 0.09)])
 
+    monkeypatch.setattr(design, "basis_responses", fake_basis)
     monkeypatch.setattr(design, "max_tolerable_xi", fake_xi)
     monkeypatch.setattr(design, "allocate_tolerances", fake_alloc)
     (tmp_path / "case.toml").write_text(CASE_TOML)
     out = tmp_path / "t.json"
     argv = ["tolerance", "--config", str(tmp_path / "case.toml"), "--samples", "20", "--verify", "2", "--out", str(out)]
     assert main(argv) == 0, capsys.readouterr().err
-    params, profile, cfg = seen["xi"]
+    params, profile, cfg, basis = seen["xi"]
+    assert basis is seen["basis"] and seen["alloc"]["basis"] is basis  # one set of basis runs for both
     assert float(params.m_c) == 18000.0 and profile.to_dict()["kind"] == "emergency-stop"
     assert cfg.slack == "off" and cfg.n_elements == 3 and seen["alloc"]["profile"] is profile
     assert seen["alloc"]["samples"] == 20 and seen["alloc"]["verify"] == 2

@@ -35,6 +35,15 @@ def test_max_tolerable_xi_agrees_with_sweep_and_bisection():
             hi = mid
     ref = 0.5 * (lo + hi)
     assert abs(res.xi - ref) <= 0.01 * ref, (res.xi, ref)
+    # The same Newton on superposed basis responses (slack off: the model is linear in xi):
+    # the same iterates to round-off, without a forward-mode descent.
+    basis = design.basis_responses(P, PROFILE, CFG)
+    fast = design.max_tolerable_xi(0.10, kappa_s=0.0, config=CFG, basis=basis)
+    assert fast.iterations == res.iterations
+    np.testing.assert_allclose(fast.xi, res.xi, rtol=1e-9)
+    np.testing.assert_allclose([v for _, v in fast.history], [v for _, v in res.history], rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match='slack = "off"'):
+        design.max_tolerable_xi(0.10, config=CFG.replace(slack="hard"), basis=basis)
 
 
 def test_infeasible_limit_is_reported():

@@ -149,8 +149,8 @@ def test_segment_plan_is_constant_time_and_bounded():
     from jaxhoist.driver import segment_plan
 
     for n in (1, 2, 3, 7, 97, 10007, 2**31 - 1, 10**15 + 37):  # primes included
-        seg, full, rem = segment_plan(n)
-        assert seg * full + rem == n and 0 <= rem < seg
+        seg, segments = segment_plan(n)
+        assert seg * (segments - 1) < n <= seg * segments  # padding of the last: < seg records
         assert seg == 1 or (seg - 1) ** 2 < n <= seg**2  # ceil(sqrt(n)): O(sqrt n) stored states
     t0 = time.perf_counter()
     segment_plan(10**18 + 9)
@@ -275,3 +275,34 @@ def test_split_branch_only_where_a_jump_falls_inside_a_step():
     near = jh.TrapezoidalProfile(a_max=16.0 / (16.0 + 0.3 * JUMP_TOLERANCE))
     assert not steps_split(near, 1e-3, 112.0)
     assert steps_split(jh.TrapezoidalProfile(a_max=16.0 / 16.0005), 1e-3, 112.0)
+
+
+def test_chunked_run_equals_one_call(paper_params, paper_profile):
+    # simulate(progress=True) runs equal chunks of one compiled length, the last one only
+    # partly used (``count``), and each chunk pads its last checkpoint segment: 233 records in
+    # chunks of 12 (19 full, one of 5), segments of 4 records (the last padded). The padded
+    # records must neither advance the state nor reach the result. (Two elements per rope
+    # and 2 ms steps keep the three compiled programs small.)
+    from jaxhoist.driver import segment_plan
+
+    cfg = jh.SolverConfig(n_elements=2, dt=2e-3, t_end=0.466, record_every=1, slack="hard")
+    assert segment_plan(12) == (4, 3) and segment_plan(233) == (16, 15)  # both padded
+    dev = jh.DriveDeviation.paper(0.0015)
+    one = jh.simulate(paper_params, paper_profile, dev, cfg)
+    chunked = jh.simulate(paper_params, paper_profile, dev, cfg, progress=True)
+    assert one.t.shape == chunked.t.shape == (234,)
+    np.testing.assert_allclose(np.asarray(chunked.t), np.arange(234) * 2e-3, rtol=0, atol=1e-12)
+    for name in ("tension_bottom", "conveyance_acc", "torque_top"):
+        a, b = np.asarray(getattr(one, name)), np.asarray(getattr(chunked, name))
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-9 * np.abs(a).max(), err_msg=name)
+    assert np.ptp(np.asarray(one.tension_bottom)) > 1e2  # the response is not trivial
+    # The skipped records leave the state alone: 5 of 12 records end where 5 of 5 do.
+    from jaxhoist.driver import advance, split_needed, start
+
+    state, _ = start(paper_params, paper_profile, dev, cfg)
+    split = split_needed(paper_profile, cfg)
+    part, recs = advance(paper_params, paper_profile, dev, cfg, state, 12, 0, split=split, count=5)
+    whole, _ = advance(paper_params, paper_profile, dev, cfg, state, 5, 0, split=split)
+    for a, b in zip(jax.tree_util.tree_leaves(part), jax.tree_util.tree_leaves(whole)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert not np.any(np.asarray(recs.tension_bottom)[5:])  # zeros past ``count``

@@ -319,6 +319,7 @@ def folder(tmp_path, monkeypatch):
         (reproduce, "reproduce"),
         (design, "max_tolerable_xi"),
         (design, "allocate_tolerances"),
+        (design, "basis_responses"),
     ):
         monkeypatch.setattr(module, name, reached)
     make_folder(tmp_path)

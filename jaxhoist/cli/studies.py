@@ -251,7 +251,13 @@ def cmd_tolerance(args: argparse.Namespace) -> None:
         int(limits.OUTPUT_COPIES * 8 * 16 * args.samples * samples * k),
         f"--samples {args.samples} (superposed 16 x over {int(samples):,} recorded samples)",
     )
-    single = design.max_tolerable_xi(args.limit, kappa_s=0.0, params=params, profile=profile, config=cfg)
+    # One set of basis runs serves both answers: the round-drum tolerance is then an exact
+    # superposition (slack off, no equaliser), not a Newton iteration of full descents.
+    basis = design.basis_responses(params, profile, cfg, progress=not args.quiet)
+    linear = cfg.slack == "off" and params.equaliser is None
+    single = design.max_tolerable_xi(
+        args.limit, kappa_s=0.0, params=params, profile=profile, config=cfg, basis=basis if linear else None
+    )
     alloc = design.allocate_tolerances(
         args.limit,
         c_xi=args.c_xi,
@@ -262,6 +268,7 @@ def cmd_tolerance(args: argparse.Namespace) -> None:
         config=cfg,
         verify=args.verify,
         progress=not args.quiet,
+        basis=basis,
     )
     stroke = None
     if params.equaliser is not None:

@@ -1,0 +1,138 @@
+"""Superposition of basis responses: the tension history of any drum, exactly, from 3k + 1 runs.
+
+With tight ropes (slack "off") the model is linear in the drive deviation, and the deviation
+e_i(t) = kappa_i R sin(p_i + alpha_i) + xi_i s(t) is linear in (xi_i, kappa_i cos alpha_i,
+kappa_i sin alpha_i): the response to any drum sample is the no-deviation response plus a
+weighted sum of the responses to 3k unit deviations (`basis_responses`, `superpose`). The
+tolerance tools of `jaxhoist.design` evaluate thousands of drums this way, differentiably.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import equaliser as eqm
+from . import metrics
+from .batch import sweep
+from .deviation import DriveDeviation
+from .motion import TrapezoidalProfile
+from .params import HoistParams
+from .solver import SolverConfig
+
+#: Default solver settings for design: paper discretisation, ropes tight ("off"), records every 10 ms.
+DESIGN_CONFIG = SolverConfig(n_elements=5, dt=1e-3, record_every=10, slack="off")
+
+
+def basis_deviations(k: int) -> DriveDeviation:
+    """The 3k + 1 unit deviations: none, xi_i = 1, kappa_i = 1 at alpha = 0, at alpha = pi/2."""
+    lobes = jnp.arange(1, k + 1, dtype=jnp.float64)
+    eye = jnp.eye(k)
+    zero = jnp.zeros((k,))
+    rows = [(zero, zero, zero)]
+    rows += [(zero, zero, eye[i]) for i in range(k)]
+    rows += [(eye[i], zero, zero) for i in range(k)]
+    rows += [(eye[i], jnp.full((k,), jnp.pi / 2), zero) for i in range(k)]
+    kap, alp, xi = (jnp.stack(c) for c in zip(*rows))
+    return DriveDeviation(kappa_s=kap, lobes=jnp.broadcast_to(lobes, kap.shape), alpha=alp, xi=xi)
+
+
+def basis_responses(params=None, profile=None, config: SolverConfig = DESIGN_CONFIG, progress=False):
+    """Simulate the 3k + 1 basis responses (slack "off", an equaliser's stops out of reach:
+    exactly linear). Returns the Result."""
+    params = HoistParams.paper() if params is None else params
+    profile = TrapezoidalProfile() if profile is None else profile
+    devs = basis_deviations(params.n_ropes)
+    return sweep(eqm.unlimited(params), profile, devs, config.replace(slack="off"), progress=progress)
+
+
+def superpose(basis, xi, kappa, alpha, field: str = "tension_bottom"):
+    """Bottom tensions ``(S, steps, k)`` [N] of drum samples from the basis responses (exact, tight).
+
+    ``xi``, ``kappa``, ``alpha``: ``(S, k)``. e_i = kappa_i R sin(p + alpha_i) + xi_i s is linear in
+    (xi_i, kappa_i cos alpha_i, kappa_i sin alpha_i). ``field``: any linear output of the
+    basis ``(3k + 1, steps, k)``, e.g. "equaliser_stroke" [m] (the stops out of reach).
+    """
+    T = getattr(basis, field)  # (3k+1, steps, k)
+    k = xi.shape[-1]
+    T0 = T[0]
+    dxi, dc, ds = T[1 : k + 1] - T0, T[k + 1 : 2 * k + 1] - T0, T[2 * k + 1 :] - T0
+    coef = (xi, kappa * jnp.cos(alpha), kappa * jnp.sin(alpha))
+    return T0 + sum(jnp.einsum("si,itr->str", c, d) for c, d in zip(coef, (dxi, dc, ds)))
+
+
+class TensionHistory(NamedTuple):
+    """The two fields of a `jaxhoist.Result` that `jaxhoist.metrics.tension_imbalance`
+    reads: times ``(..., steps)`` [s] and bottom tensions ``(..., steps, k)`` [N]."""
+
+    t: jnp.ndarray
+    tension_bottom: jnp.ndarray
+
+
+def uniform_draws(key, samples: int, k: int):
+    """Reparameterised drum draws ``(u, v, alpha)``, each ``(samples, k)``: u ~ U(-1, 1) scales the
+    radius tolerance, v ~ U(0, 1) the roundness tolerance, alpha ~ U(0, 2 pi) the phase."""
+    ku, kv, ka = jax.random.split(key, 3)
+    return (
+        jax.random.uniform(ku, (samples, k), minval=-1.0, maxval=1.0),
+        jax.random.uniform(kv, (samples, k)),
+        jax.random.uniform(ka, (samples, k), maxval=2 * jnp.pi),
+    )
+
+
+def sample_p95(
+    basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, q=0.95, rank=None, stroke=None, limit=None
+):
+    """95th percentile of the imbalance over reparameterised drum draws (differentiable).
+
+    With ``stroke`` [m] (an equaliser's) and ``limit`` [-], each drum's value is the larger of
+    its imbalance and limit x peak_t,i |y_i| / stroke: the percentile is within ``limit`` when
+    the drums meet the imbalance limit and stay within the stroke.
+
+    Args:
+        basis: `basis_responses`. t_xi, t_kappa: Tolerances [-]. draws: `uniform_draws`.
+        settle: Settling time [s]. smooth: Smooth maximum over time (differentiable).
+        q: The quantile.
+        rank: When given, return the ``rank``-th smallest imbalance instead of the sample
+            quantile (an order-statistics bound, `bound_rank`).
+        stroke, limit: See above (both or neither).
+
+    Returns:
+        ``(quantile or bound, imbalances (S,))``.
+    """
+    u, v, alpha = draws
+    T = superpose(basis, t_xi * u, t_kappa * v, alpha)
+    t = jnp.broadcast_to(basis.t[0], T.shape[:2])
+    imb = metrics.tension_imbalance(TensionHistory(t, T), smooth=smooth, settle=settle)
+    if stroke is not None:
+        y = superpose(basis, t_xi * u, t_kappa * v, alpha, "equaliser_stroke")
+        imb = jnp.maximum(imb, limit * jnp.max(jnp.abs(y), axis=(-2, -1)) / stroke)
+    if rank is not None:
+        return jnp.sort(imb)[rank - 1], imb
+    return jnp.quantile(imb, q), imb
+
+
+def bound_rank(n: int, q: float = 0.95, confidence: float = 0.95) -> int:
+    """The order statistic that bounds a quantile from above with a given confidence.
+
+    The r-th smallest of n independent draws exceeds the q-quantile with probability
+    P(Binomial(n, q) <= r - 1); the smallest r for which that reaches ``confidence`` is
+    returned (distribution-free). For q = confidence = 0.95 it needs n >= 59; at n = 64 it is
+    the sample maximum (r = 64).
+
+    Raises:
+        ValueError: When n draws cannot give that confidence.
+    """
+    cdf = 0.0
+    for j in range(n):
+        cdf += math.comb(n, j) * q**j * (1.0 - q) ** (n - j)
+        if cdf >= confidence:
+            return j + 1
+    need = math.ceil(math.log(1.0 - confidence) / math.log(q))
+    raise ValueError(
+        f"samples = {n} cannot bound the {100 * q:g} % quantile with {100 * confidence:g} % confidence; "
+        f"use samples >= {need} (or confidence=None to constrain the sample quantile itself)"
+    )
