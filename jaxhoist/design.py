@@ -32,15 +32,20 @@ from .motion import TrapezoidalProfile
 from .params import HoistParams
 from .roots import largest_feasible
 from .solver import SolverConfig
+
+# The superposition tools, re-exported (``design.superpose`` etc., as before the split).
 from .superposition import (
     DESIGN_CONFIG,
-    TensionHistory,
     basis_responses,
     bound_rank,
+    check_basis,
+    drum_imbalance,
     sample_p95,
-    superpose,
+    superposable,
     uniform_draws,
 )
+from .superposition import TensionHistory as TensionHistory
+from .superposition import superpose as superpose
 
 
 class XiTolerance(NamedTuple):
@@ -107,20 +112,17 @@ def max_tolerable_xi(
             return metrics.tension_imbalance(res, smooth=True, settle=settle) - limit
 
     else:
-        if config.slack != "off" or params.equaliser is not None:
+        if not superposable(params, config):
             raise ValueError(
                 "max_tolerable_xi(basis=...) superposes tight, linear responses: it needs "
                 f'config.slack = "off" (got {config.slack!r}) and no equaliser (its stops are not linear)'
             )
-        if getattr(basis, "tension_bottom", None) is None or basis.tension_bottom.shape[0] != 3 * k + 1:
-            raise ValueError(f"basis must be the {3 * k + 1} basis_responses of this {k}-rope hoist")
+        check_basis(basis, k)
 
         @jax.jit
         def f(xi):
             dev = radius_error_deviation(xi, kappa_s, k)
-            T = superpose(basis, dev.xi[None], dev.kappa_s[None], dev.alpha[None])  # (1, steps, k)
-            hist = TensionHistory(jnp.broadcast_to(basis.t[0], T.shape[:2]), T)
-            return metrics.tension_imbalance(hist, smooth=True, settle=settle)[0] - limit
+            return drum_imbalance(basis, dev.xi[None], dev.kappa_s[None], dev.alpha[None], settle)[0] - limit
 
     root = largest_feasible(f, xi_max, rtol, max_iter, limit)
     history = [(x, v + limit) for x, v in root.history]
@@ -248,8 +250,8 @@ def allocate_tolerances(
     k = params.n_ropes
     if basis is None:
         basis = basis_responses(params, profile, config, progress=progress)
-    elif getattr(basis, "tension_bottom", None) is None or basis.tension_bottom.shape[0] != 3 * k + 1:
-        raise ValueError(f"basis must be the {3 * k + 1} basis_responses of this {k}-rope hoist")
+    else:
+        check_basis(basis, k)
     # Every evaluation on the basis is one compiled call (op by op, the 80 or so evaluations
     # of the bisection and the history cost ~0.3 s each).
     p95_at = jax.jit(sample_p95, static_argnames=("settle", "smooth", "q", "rank", "stroke", "limit"))

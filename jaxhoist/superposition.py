@@ -83,6 +83,26 @@ def uniform_draws(key, samples: int, k: int):
     )
 
 
+def superposable(params: HoistParams, config: SolverConfig) -> bool:
+    """Whether the runs of ``params`` under ``config`` are exactly linear in the deviation, so
+    that `superpose` gives them: tight ropes (slack "off") and no equaliser (its stops switch)."""
+    return config.slack == "off" and params.equaliser is None
+
+
+def check_basis(basis, k: int) -> None:
+    """Refuse anything but the 3k + 1 `basis_responses` of a ``k``-rope hoist (ValueError)."""
+    if getattr(basis, "tension_bottom", None) is None or basis.tension_bottom.shape[0] != 3 * k + 1:
+        raise ValueError(f"basis must be the {3 * k + 1} basis_responses of this {k}-rope hoist")
+
+
+def drum_imbalance(basis, xi, kappa, alpha, settle=metrics.SETTLE, smooth=True):
+    """Peak tension imbalance ``(S,)`` [-] of drums ``(S, k)`` superposed from the basis
+    (`jaxhoist.metrics.tension_imbalance` of `superpose`; ``smooth``: its differentiable form)."""
+    T = superpose(basis, xi, kappa, alpha)
+    t = jnp.broadcast_to(basis.t[0], T.shape[:2])
+    return metrics.tension_imbalance(TensionHistory(t, T), smooth=smooth, settle=settle)
+
+
 def sample_p95(
     basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, q=0.95, rank=None, stroke=None, limit=None
 ):
@@ -104,9 +124,7 @@ def sample_p95(
         ``(quantile or bound, imbalances (S,))``.
     """
     u, v, alpha = draws
-    T = superpose(basis, t_xi * u, t_kappa * v, alpha)
-    t = jnp.broadcast_to(basis.t[0], T.shape[:2])
-    imb = metrics.tension_imbalance(TensionHistory(t, T), smooth=smooth, settle=settle)
+    imb = drum_imbalance(basis, t_xi * u, t_kappa * v, alpha, settle, smooth)
     if stroke is not None:
         y = superpose(basis, t_xi * u, t_kappa * v, alpha, "equaliser_stroke")
         imb = jnp.maximum(imb, limit * jnp.max(jnp.abs(y), axis=(-2, -1)) / stroke)

@@ -254,7 +254,7 @@ def cmd_tolerance(args: argparse.Namespace) -> None:
     # One set of basis runs serves both answers: the round-drum tolerance is then an exact
     # superposition (slack off, no equaliser), not a Newton iteration of full descents.
     basis = design.basis_responses(params, profile, cfg, progress=not args.quiet)
-    linear = cfg.slack == "off" and params.equaliser is None
+    linear = design.superposable(params, cfg)
     single = design.max_tolerable_xi(
         args.limit, kappa_s=0.0, params=params, profile=profile, config=cfg, basis=basis if linear else None
     )
