@@ -5,7 +5,8 @@ call of each compiled function), for one ``simulate``, deviation sweeps (designs
 only in ``DriveDeviation``: they share assembly and factorisation) and parameter sweeps
 (designs differing in ``HoistParams`` leaves: per-design work, vectorised across designs), the
 NumPy peer in the same run, the split of one (batched) step from
-`jaxhoist.timing.time_batched_step`, slack-heavy against tight sweeps over full descents,
+`jaxhoist.timing.time_batched_step`, the rope factorisations side by side (block Thomas against
+cyclic reduction), slack-heavy against tight sweeps over full descents,
 and the ``jaxhoist tolerance`` command end to end.
 """
 
@@ -28,13 +29,63 @@ TIGHT = (0.0, 5e-4)  # xi range of the tight designs (no rope goes slack)
 SLACK_HEAVY = (1.2e-3, 2e-3)  # xi range of designs whose ropes go slack during the descent
 
 
-def _first_second(fn):
-    """``(first call [s], second call [s])``, each blocked until ready: compile + run, run."""
+def _first_second(fn, repeats: int = 3):
+    """``(first call [s], best later call [s])``, each blocked until ready: compile + run, then
+    the best of ``repeats`` runs (the machines are shared: one call can be slowed 2x)."""
     t0 = time.perf_counter()
     jax.block_until_ready(fn())
-    t1 = time.perf_counter()
-    jax.block_until_ready(fn())
-    return t1 - t0, time.perf_counter() - t1
+    first = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeats):
+        t1 = time.perf_counter()
+        jax.block_until_ready(fn())
+        best = min(best, time.perf_counter() - t1)
+    return first, best
+
+
+def factorisations(cfg: jh.SolverConfig, B: int, repeats: int = 5) -> list[dict]:
+    """The same runs compiled with block Thomas and with cyclic reduction (`jaxhoist.thomas`,
+    `jaxhoist.tridiagonal`), timed alternately in one process (best of ``repeats``): one
+    ``simulate`` and a parameter sweep of ``B`` designs, per design-step."""
+    from jaxhoist import kkt
+    from jaxhoist.batch import AXIS, batch_axes
+    from jaxhoist.driver import n_records, run_impl, split_needed
+
+    n, split = n_records(PROFILE, cfg), split_needed(PROFILE, cfg)
+    dev1 = jh.DriveDeviation.paper(xi=5e-4)
+    rows = []
+    for kind, params in (("single", P), (f"parameter sweep B = {B}", parameters(B))):
+        p_axes, d_axes, size = batch_axes(params, dev1) if kind != "single" else (None, None, 1)
+        progs = {}
+        for name, bound in (("cyclic reduction", 0), ("block Thomas", kkt.THOMAS_MAX)):
+            saved, kkt.THOMAS_MAX = kkt.THOMAS_MAX, bound  # read when the program is traced
+            try:
+                if kind == "single":
+                    fn = jax.jit(lambda p, d: run_impl(p, PROFILE, d, cfg, n, split=split).tension_bottom)
+                else:
+                    one = lambda p, d: run_impl(p, PROFILE, d, cfg, n, batch_axis=AXIS, split=split).tension_bottom
+                    fn = jax.jit(jax.vmap(one, in_axes=(p_axes, d_axes), axis_name=AXIS))
+                progs[name] = fn.lower(params, dev1).compile()
+            finally:
+                kkt.THOMAS_MAX = saved
+        outs = {name: c(params, dev1) for name, c in progs.items()}
+        best = dict.fromkeys(progs, float("inf"))
+        for _ in range(repeats):
+            for name, c in progs.items():
+                t0 = time.perf_counter()
+                jax.block_until_ready(c(params, dev1))
+                best[name] = min(best[name], time.perf_counter() - t0)
+        us = {name: 1e6 * t / (size * n * cfg.record_every) for name, t in best.items()}
+        ref = outs["cyclic reduction"]
+        rows.append(
+            {
+                "kind": kind,
+                "us_per_design_step": us,
+                "ratio": us["cyclic reduction"] / us["block Thomas"],
+                "max_rel_diff": float(jnp.max(jnp.abs(outs["block Thomas"] - ref)) / jnp.max(jnp.abs(ref))),
+            }
+        )
+    return rows
 
 
 def deviations(B: int, lo: float, hi: float) -> jh.DriveDeviation:
@@ -94,6 +145,8 @@ def throughput(quick: bool) -> dict:
             timing.time_batched_step(parameters(B_par), PROFILE, dev1, split_cfg), B_par
         ),
     }
+
+    out["factorisation"] = factorisations(split_cfg, B_par)
 
     # Slack-heavy against tight designs over full descents (one compiled program: same shapes).
     B = 4 if quick else 16
@@ -174,6 +227,20 @@ def markdown(t: dict) -> list[str]:
             f"| {name} | {u['assemble']:.2f} | {u['factor']:.2f} | {u['solve_kkt']:.2f} | {u['rest']:.2f} | "
             f"{u['step']:.2f} | {s['kflop_per_design_step']['step']:.1f} | {s['gflop_per_s']:.2f} |"
         )
+    if "factorisation" in t:
+        L += [
+            "",
+            "### Block Thomas against cyclic reduction (the rope factorisation, same runs side by side)",
+            "",
+            "| run | cyclic reduction us | block Thomas us | ratio | max rel. difference of T(l) |",
+            "|---|---|---|---|---|",
+        ]
+        for r in t["factorisation"]:
+            u = r["us_per_design_step"]
+            L.append(
+                f"| {r['kind']} | {u['cyclic reduction']:.2f} | {u['block Thomas']:.2f} | "
+                f"**{r['ratio']:.2f}x** | {r['max_rel_diff']:.1e} |"
+            )
     s = t["slack"]
     L += [
         "",

@@ -29,6 +29,7 @@ import numpy as np
 
 from .assembly import Blocks
 from .constraints import ConstraintRows
+from .thomas import THOMAS_MAX, ThomasFactor, thomas_factor, thomas_solve
 from .tridiagonal import (
     CyclicFactor,
     Level,
@@ -65,10 +66,11 @@ class KKTFactor(NamedTuple):
     `factor` of stacked matrices; slice them off before `solve_factored`.
 
     Attributes:
-        rope: Cyclic-reduction factor of the reduced rope matrices (the rope without its
-            prescribed upper node, 4x4 blocks of node-major (u, theta) pairs), arrays
-            ``(h, 4, 4, k)`` entries major (`jaxhoist.tridiagonal`), or None when
-            ``inverse`` is used.
+        rope: Factor of the reduced rope matrices (the rope without its prescribed upper
+            node, 4x4 blocks of node-major (u, theta) pairs): block Thomas
+            (`jaxhoist.thomas`, n <= ``THOMAS_MAX``) or cyclic reduction
+            (`jaxhoist.tridiagonal`), arrays ``(..., 4, 4, k)`` entries major, or None
+            when ``inverse`` is used.
         inverse: Explicit inverses of the reduced rope matrices ``(k, 4n, 4n)`` (n <=
             `DENSE_ROPE_MAX`), or None.
         Z: Response of the free rope DOFs to unit forces on (u_{i,2n}, theta_{i,2n})
@@ -79,7 +81,7 @@ class KKTFactor(NamedTuple):
             equaliser's pistons).
     """
 
-    rope: CyclicFactor | None
+    rope: CyclicFactor | ThomasFactor | None
     inverse: jnp.ndarray | None
     Z: jnp.ndarray
     T0: jnp.ndarray
@@ -132,7 +134,8 @@ def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
 
     Per rope: the upper-end rows fix u_{i,0} and theta_{i,0}, so those DOFs are eliminated;
     the reduced rope matrix is block tridiagonal in 4x4 blocks (nodes 2j+1, 2j+2 of element
-    j) and is factored by block cyclic reduction (O(n) work in ~log2(n) levels), and, with
+    j) and is factored by the block Thomas algorithm (n <= `jaxhoist.thomas.THOMAS_MAX`) or
+    block cyclic reduction (O(n) work in ~log2(n) levels), and, with
     ``dense`` and n <= `DENSE_ROPE_MAX`, inverted explicitly; then the response to unit forces at the two
     lower-end DOFs (u_{i,2n}, theta_{i,2n}). All ropes and leading batch axes form one flat,
     minor batch axis of the elimination (vectorised across them).
@@ -153,7 +156,10 @@ def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
     lead = A.ropes.shape[:-4]
     k, n = A.ropes.shape[-4:-2]
     L, D, U, T0, R0 = _rope_blocks(A.ropes.reshape((-1, n, 6, 6)))  # entries major, batch (F,) = (... k)
-    cf = cyclic_factor(L, D, U, unroll)
+    # Short ropes: sequential block elimination (a third of cyclic reduction's work, fewer
+    # kernels); long ones: cyclic reduction (log2(n) depth). See jaxhoist.thomas.
+    thomas = n <= THOMAS_MAX
+    cf = thomas_factor(L, D, U, unroll) if thomas else cyclic_factor(L, D, U, unroll)
     F = D.shape[-1]
 
     def normal(x, block_axes):  # (entries..., F) -> (..., k, entries...)
@@ -162,18 +168,28 @@ def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
     T0, R0 = normal(T0, 2), normal(R0, 2)
     if dense and n <= DENSE_ROPE_MAX:
         eye = jnp.broadcast_to(jnp.eye(4 * n, dtype=D.dtype).reshape(n, 4, 4 * n, 1), (n, 4, 4 * n, F))
-        inv = normal(cyclic_solve(cf, eye, unroll).reshape(4 * n, 4 * n, F), 2)  # (..., k, 4n, 4n)
+        inv = normal(_apply(cf, eye, unroll).reshape(4 * n, 4 * n, F), 2)  # (..., k, 4n, 4n)
         Z = inv[..., 4 * n - 2 :].reshape(inv.shape[:-2] + (n, 4, 2))
         return KKTFactor(None, inv, Z, T0, R0, A.conv)
     unit = jnp.zeros((n, 4, 2, F), D.dtype).at[n - 1, 2:].set(jnp.eye(2)[:, :, None])
-    Z = normal(cyclic_solve(cf, unit, unroll), 3)
+    Z = normal(_apply(cf, unit, unroll), 3)
 
     def stored(x):  # (entries..., F) -> (..., entries..., k): leading axes in front (sliceable), ropes minor
         x = x.reshape(x.shape[:-1] + lead + (k,))
         return jnp.moveaxis(x, tuple(range(x.ndim - 1 - len(lead), x.ndim - 1)), tuple(range(len(lead))))
 
-    rope = CyclicFactor(tuple(Level(*(stored(x) for x in lv)) for lv in cf.levels), stored(cf.last))
+    if isinstance(cf, ThomasFactor):
+        rope: CyclicFactor | ThomasFactor = ThomasFactor(*(stored(x) for x in cf))
+    else:
+        rope = CyclicFactor(tuple(Level(*(stored(x) for x in lv)) for lv in cf.levels), stored(cf.last))
     return KKTFactor(rope, None, Z, T0, R0, A.conv)
+
+
+def _apply(cf: CyclicFactor | ThomasFactor, B, unroll: bool = False):
+    """Apply either rope factor to ``B`` ``(m, 4, r, *batch)`` (entries major)."""
+    if isinstance(cf, ThomasFactor):
+        return thomas_solve(cf, B, unroll)
+    return cyclic_solve(cf, B, unroll)
 
 
 def _rope_solve(fac: KKTFactor, b):
@@ -182,8 +198,8 @@ def _rope_solve(fac: KKTFactor, b):
     if fac.inverse is not None:
         # One small GEMV per rope; a GEMM across designs under vmap (the factor is shared).
         return jnp.einsum("kij,kj->ki", fac.inverse, b.reshape(k, 4 * n)).reshape(k, n, 4)
-    assert fac.rope is not None  # a factor holds either the inverse or the cyclic reduction
-    x = cyclic_solve(fac.rope, jnp.moveaxis(b, 0, -1)[:, :, None])  # (n, 4, 1, k)
+    assert fac.rope is not None  # a factor holds either the inverse or the rope factor
+    x = _apply(fac.rope, jnp.moveaxis(b, 0, -1)[:, :, None])  # (n, 4, 1, k)
     return jnp.moveaxis(x[:, :, 0], -1, 0)
 
 

@@ -176,7 +176,11 @@ def split_step(params, profile, dev, cfg: SolverConfig, batch=None, repeats: int
 
     def step_body(p, d, s, x):
         s = jax.tree_util.tree_map(lambda a: a + EPS * x if jnp.issubdtype(a.dtype, jnp.floating) else a, s)
-        return _total(advance_impl(p, profile, d, cfg, s, 1, 0, axis, shared))
+        # The record index depends on x too (its value stays 0): with a constant one, the
+        # plan (assembly, factorisation: functions of time alone) would be hoisted out of the
+        # timing loop and the step would look cheaper than it is.
+        first = (EPS * x > 1.0).astype(jnp.int64)
+        return _total(advance_impl(p, profile, d, cfg, s, 1, first, axis, shared))
 
     def record_body(p, d, s, x):
         ctx, d = context(p, d)

@@ -74,11 +74,12 @@ def test_structured_solver_matches_dense_lu():
             np.testing.assert_allclose(np.asarray(l1), np.asarray(l2), rtol=1e-9, atol=1e-9 * np.abs(l2).max())
 
 
-def test_structured_solver_residual_when_stiffness_dominates():
-    # Short elements and a long step make beta dt^2 K ~ 30 x M: the unpivoted cyclic reduction
+@pytest.mark.parametrize("n", [10, 20])  # block Thomas, cyclic reduction
+def test_structured_solver_residual_when_stiffness_dominates(n):
+    # Short elements and a long step make beta dt^2 K ~ 30 x M: the unpivoted eliminations
     # must still solve to a small residual (measured 4e-12; dense LU 9e-16).
     p = jh.HoistParams.paper()
-    n, dt = 20, 1e-2
+    dt = 1e-2
     sys_ = assemble(p, 30.0, 0.0, 0.0, n)
     A = combine((1.0, sys_.M), (0.5 * dt, sys_.C), (0.25 * dt**2, sys_.K))
     G = cons.matrix(p, Layout(2, n))
