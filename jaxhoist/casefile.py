@@ -167,9 +167,10 @@ def _check_profile(body, where: str, depth: int = 0) -> None:
     if not isinstance(body, dict):
         raise CaseError(f"{where} must be a table, got {type(body).__name__}")
     kind = body.get("kind")
-    if "kind" in body and kind not in PROFILE_KEYS:
+    known = isinstance(kind, str) and kind in PROFILE_KEYS  # a list or table is no kind (unhashable)
+    if "kind" in body and not known:
         raise CaseError(f"{where}.kind = {kind!r} is unknown; it must be one of {', '.join(map(repr, PROFILE_KEYS))}")
-    allowed = PROFILE_KEYS[kind] if kind in PROFILE_KEYS else tuple(dict.fromkeys(sum(PROFILE_KEYS.values(), ())))
+    allowed = PROFILE_KEYS[kind] if known else tuple(dict.fromkeys(sum(PROFILE_KEYS.values(), ())))
     for key, value in body.items():
         if key == "kind":
             continue
@@ -274,7 +275,7 @@ def build_profile(d: Mapping, where: str = "profile"):
     """
     body = dict(d)
     kind = body.get("kind")
-    if kind not in PROFILE_KEYS:
+    if not (isinstance(kind, str) and kind in PROFILE_KEYS):
         raise CaseError(f"{where}.kind = {kind!r} must be one of {', '.join(map(repr, PROFILE_KEYS))}")
     try:
         if kind == "tabulated" and "csv" in body:

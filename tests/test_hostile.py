@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import jaxhoist as jh
@@ -822,6 +822,7 @@ CASES = st.fixed_dictionaries(
 
 @settings(max_examples=40, deadline=None)
 @given(meta=JSON | CASES)
+@example(meta={"case": {"profile": {"kind": []}}})  # found by hypothesis: an unhashable kind
 def test_any_output_meta_gives_a_case_or_fails_naming_the_file(meta):
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "run.npz"
