@@ -162,12 +162,17 @@ def _number_or_list(v) -> bool:
     return _is_number(v) or (isinstance(v, list) and bool(v) and all(_is_number(x) for x in v))
 
 
+def known_kind(kind) -> bool:
+    """Whether ``kind`` names a profile kind (a list or a table is none: unhashable)."""
+    return isinstance(kind, str) and kind in PROFILE_KEYS
+
+
 def _check_profile(body, where: str, depth: int = 0) -> None:
     """Keys and types of a (possibly partial) profile table; nested ``base`` tables too."""
     if not isinstance(body, dict):
         raise CaseError(f"{where} must be a table, got {type(body).__name__}")
     kind = body.get("kind")
-    known = isinstance(kind, str) and kind in PROFILE_KEYS  # a list or table is no kind (unhashable)
+    known = known_kind(kind)
     if "kind" in body and not known:
         raise CaseError(f"{where}.kind = {kind!r} is unknown; it must be one of {', '.join(map(repr, PROFILE_KEYS))}")
     allowed = PROFILE_KEYS[kind] if known else tuple(dict.fromkeys(sum(PROFILE_KEYS.values(), ())))
@@ -275,7 +280,7 @@ def build_profile(d: Mapping, where: str = "profile"):
     """
     body = dict(d)
     kind = body.get("kind")
-    if not (isinstance(kind, str) and kind in PROFILE_KEYS):
+    if not known_kind(kind):
         raise CaseError(f"{where}.kind = {kind!r} must be one of {', '.join(map(repr, PROFILE_KEYS))}")
     try:
         if kind == "tabulated" and "csv" in body:

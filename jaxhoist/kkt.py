@@ -32,7 +32,6 @@ from .constraints import ConstraintRows
 from .thomas import THOMAS_MAX, ThomasFactor, thomas_factor, thomas_solve
 from .tridiagonal import (
     CyclicFactor,
-    Level,
     block_tridiagonal_solve,
     cyclic_factor,
     cyclic_solve,
@@ -156,8 +155,8 @@ def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
     lead = A.ropes.shape[:-4]
     k, n = A.ropes.shape[-4:-2]
     L, D, U, T0, R0 = _rope_blocks(A.ropes.reshape((-1, n, 6, 6)))  # entries major, batch (F,) = (... k)
-    # Short ropes: sequential block elimination (a third of cyclic reduction's work, fewer
-    # kernels); long ones: cyclic reduction (log2(n) depth). See jaxhoist.thomas.
+    # Short ropes: sequential block elimination (a third of cyclic reduction's work); long
+    # ones: cyclic reduction (log2(n) depth, fewer kernels). See jaxhoist.thomas.
     thomas = n <= THOMAS_MAX
     cf = thomas_factor(L, D, U, unroll) if thomas else cyclic_factor(L, D, U, unroll)
     F = D.shape[-1]
@@ -178,11 +177,7 @@ def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
         x = x.reshape(x.shape[:-1] + lead + (k,))
         return jnp.moveaxis(x, tuple(range(x.ndim - 1 - len(lead), x.ndim - 1)), tuple(range(len(lead))))
 
-    if isinstance(cf, ThomasFactor):
-        rope: CyclicFactor | ThomasFactor = ThomasFactor(*(stored(x) for x in cf))
-    else:
-        rope = CyclicFactor(tuple(Level(*(stored(x) for x in lv)) for lv in cf.levels), stored(cf.last))
-    return KKTFactor(rope, None, Z, T0, R0, A.conv)
+    return KKTFactor(jax.tree_util.tree_map(stored, cf), None, Z, T0, R0, A.conv)
 
 
 def _apply(cf: CyclicFactor | ThomasFactor, B, unroll: bool = False):
