@@ -12,6 +12,7 @@ and the ``jaxhoist tolerance`` command end to end.
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 import tempfile
@@ -43,49 +44,89 @@ def _first_second(fn, repeats: int = 3):
     return first, best
 
 
-def factorisations(cfg: jh.SolverConfig, B: int, repeats: int = 5) -> list[dict]:
-    """The same runs compiled with block Thomas and with cyclic reduction (`jaxhoist.thomas`,
-    `jaxhoist.tridiagonal`), timed alternately in one process (best of ``repeats``): one
-    ``simulate`` and a parameter sweep of ``B`` designs, per design-step."""
-    from jaxhoist import kkt
+@contextlib.contextmanager
+def _patched(module, name: str, value):
+    """``module.name = value`` while programs are traced (module constants read at trace time)."""
+    saved = getattr(module, name)
+    setattr(module, name, value)
+    try:
+        yield
+    finally:
+        setattr(module, name, saved)
+
+
+def side_by_side(cfg: jh.SolverConfig, B: int, choices: dict, repeats: int = 5, deviation_batch: int = 0) -> list[dict]:
+    """The same runs compiled under each of ``choices`` (label -> context manager factory active
+    while tracing), timed alternately in one process (best of ``repeats``): one ``simulate``, a
+    parameter sweep of ``B`` designs and, with ``deviation_batch`` > 0, a deviation sweep of
+    that many designs, per design-step; ``ratio`` = first / second choice."""
     from jaxhoist.batch import AXIS, batch_axes
     from jaxhoist.driver import n_records, run_impl, split_needed
 
     n, split = n_records(PROFILE, cfg), split_needed(PROFILE, cfg)
     dev1 = jh.DriveDeviation.paper(xi=5e-4)
+    cases = [("single", P, dev1), (f"parameter sweep B = {B}", parameters(B), dev1)]
+    if deviation_batch:
+        cases.append((f"deviation sweep B = {deviation_batch}", P, deviations(deviation_batch, *TIGHT)))
     rows = []
-    for kind, params in (("single", P), (f"parameter sweep B = {B}", parameters(B))):
-        p_axes, d_axes, size = batch_axes(params, dev1) if kind != "single" else (None, None, 1)
+    for kind, params, devs in cases:
+        p_axes, d_axes, size = batch_axes(params, devs) if kind != "single" else (None, None, 1)
+        shared = kind.startswith("deviation")
         progs = {}
-        for name, bound in (("cyclic reduction", 0), ("block Thomas", kkt.THOMAS_MAX)):
-            saved, kkt.THOMAS_MAX = kkt.THOMAS_MAX, bound  # read when the program is traced
-            try:
+        for name, choice in choices.items():
+            with choice():
                 if kind == "single":
                     fn = jax.jit(lambda p, d: run_impl(p, PROFILE, d, cfg, n, split=split).tension_bottom)
                 else:
-                    one = lambda p, d: run_impl(p, PROFILE, d, cfg, n, batch_axis=AXIS, split=split).tension_bottom
+                    one = lambda p, d, s=shared: (
+                        run_impl(p, PROFILE, d, cfg, n, batch_axis=AXIS, shared=s, split=split).tension_bottom
+                    )
                     fn = jax.jit(jax.vmap(one, in_axes=(p_axes, d_axes), axis_name=AXIS))
-                progs[name] = fn.lower(params, dev1).compile()
-            finally:
-                kkt.THOMAS_MAX = saved
-        outs = {name: c(params, dev1) for name, c in progs.items()}
+                progs[name] = fn.lower(params, devs).compile()
+        outs = {name: c(params, devs) for name, c in progs.items()}
         best = dict.fromkeys(progs, float("inf"))
         for _ in range(repeats):
             for name, c in progs.items():
                 t0 = time.perf_counter()
-                jax.block_until_ready(c(params, dev1))
+                jax.block_until_ready(c(params, devs))
                 best[name] = min(best[name], time.perf_counter() - t0)
         us = {name: 1e6 * t / (size * n * cfg.record_every) for name, t in best.items()}
-        ref = outs["cyclic reduction"]
+        first, second = list(choices)
+        ref = outs[first]
         rows.append(
             {
                 "kind": kind,
                 "us_per_design_step": us,
-                "ratio": us["cyclic reduction"] / us["block Thomas"],
-                "max_rel_diff": float(jnp.max(jnp.abs(outs["block Thomas"] - ref)) / jnp.max(jnp.abs(ref))),
+                "ratio": us[first] / us[second],
+                "max_rel_diff": float(jnp.max(jnp.abs(outs[second] - ref)) / jnp.max(jnp.abs(ref))),
             }
         )
     return rows
+
+
+def factorisations(cfg: jh.SolverConfig, B: int, repeats: int = 5) -> list[dict]:
+    """Block Thomas against cyclic reduction (`jaxhoist.thomas`, `jaxhoist.tridiagonal`),
+    `side_by_side`."""
+    from jaxhoist import kkt
+
+    choices = {
+        "cyclic reduction": lambda: _patched(kkt, "THOMAS_MAX", 0),
+        "block Thomas": lambda: _patched(kkt, "THOMAS_MAX", kkt.THOMAS_MAX),
+    }
+    return side_by_side(cfg, B, choices, repeats)
+
+
+def load_forms(cfg: jh.SolverConfig, B: int, repeats: int = 5) -> list[dict]:
+    """The load F - C V - K Q from dense [C | K] rope blocks against the element form
+    (`jaxhoist.frames.dense_load`), `side_by_side`."""
+    from jaxhoist import frames
+
+    short = lambda c, ctx: c.n_elements <= frames.DENSE_ROPE_MAX
+    choices = {
+        "dense blocks": lambda: _patched(frames, "dense_load", short),
+        "element form": lambda: _patched(frames, "dense_load", lambda c, ctx: False),
+    }
+    return side_by_side(cfg, B, choices, repeats, deviation_batch=256)
 
 
 def deviations(B: int, lo: float, hi: float) -> jh.DriveDeviation:
@@ -147,6 +188,7 @@ def throughput(quick: bool) -> dict:
     }
 
     out["factorisation"] = factorisations(split_cfg, B_par)
+    out["load_form"] = load_forms(split_cfg, B_par)
 
     # Slack-heavy against tight designs over full descents (one compiled program: same shapes).
     B = 4 if quick else 16
@@ -195,6 +237,19 @@ def _split(t: dict, B: int) -> dict:
     }
 
 
+def _comparison(title: str, note: list[str], rows: list[dict], ratio: str) -> list[str]:
+    """A markdown table of `side_by_side` rows (the two choices, their ratio, the difference)."""
+    first, second = rows[0]["us_per_design_step"]
+    L = ["", f"### {title}", "", *note]
+    L += [f"| run | {first} us | {second} us | {ratio} | max rel. difference of T(l) |", "|---|---|---|---|---|"]
+    for r in rows:
+        u = r["us_per_design_step"]
+        L.append(
+            f"| {r['kind']} | {u[first]:.2f} | {u[second]:.2f} | **{r['ratio']:.2f}x** | {r['max_rel_diff']:.1e} |"
+        )
+    return L
+
+
 def markdown(t: dict) -> list[str]:
     """The RESULTS.md section of `throughput`."""
     L = [
@@ -228,19 +283,24 @@ def markdown(t: dict) -> list[str]:
             f"{u['step']:.2f} | {s['kflop_per_design_step']['step']:.1f} | {s['gflop_per_s']:.2f} |"
         )
     if "factorisation" in t:
-        L += [
+        L += _comparison(
+            "Block Thomas against cyclic reduction (the rope factorisation, same runs side by side)",
+            [],
+            t["factorisation"],
+            "ratio",
+        )
+    if "load_form" in t:
+        note = [
+            "`jaxhoist.frames.dense_load` takes the dense blocks only for designs sharing their "
+            "parameters (a deviation sweep), the element form otherwise.",
             "",
-            "### Block Thomas against cyclic reduction (the rope factorisation, same runs side by side)",
-            "",
-            "| run | cyclic reduction us | block Thomas us | ratio | max rel. difference of T(l) |",
-            "|---|---|---|---|---|",
         ]
-        for r in t["factorisation"]:
-            u = r["us_per_design_step"]
-            L.append(
-                f"| {r['kind']} | {u['cyclic reduction']:.2f} | {u['block Thomas']:.2f} | "
-                f"**{r['ratio']:.2f}x** | {r['max_rel_diff']:.1e} |"
-            )
+        L += _comparison(
+            "The load from dense [C | K] blocks against the element form (same runs side by side)",
+            note,
+            t["load_form"],
+            "dense / element",
+        )
     s = t["slack"]
     L += [
         "",

@@ -278,7 +278,9 @@ def allocate_tolerances(
             viol = jax.nn.relu(p95(lt) / limit - 1.0)
             return cost(lt) / cost0 + mu * viol**2
 
-        g = jax.grad(loss)(log_t)
+        # Forward mode: two inputs, and the (samples, steps, k) superposition stays one fused
+        # pass (reverse mode stores it and reduces it per coefficient: 1.7x slower, measured).
+        g = jax.jacfwd(loss)(log_t)
         upd, state = opt.update(g, state)
         return optax.apply_updates(log_t, upd), state
 

@@ -27,7 +27,6 @@ from .solver import SolverConfig, coefficients
 #: Jumps of a(t) closer than this to a grid time [s] count as on the grid (the one-sided
 #: limits of the profiles are taken this far from the jump).
 JUMP_TOLERANCE = 1e-9
-DENSE_LOAD = True
 
 
 def steps_split(profile, dt: float, t_end: float) -> bool:
@@ -51,8 +50,8 @@ class Frame(NamedTuple):
     """Everything time-dependent at one instant: l [m], the system, the rows' b, db/dt,
     d2b/dt2 ``(4k,)`` (``(5k + 1,)`` with an equaliser, its stop targets 0: see
     `jaxhoist.constraints.state_targets`), the upper-end deviation e ``(k,)`` [m], the row compliances, and the
-    `jaxhoist.kkt.KKTFactor` of the step matrix M + gamma' dt C + beta' dt^2 K and, for
-    short ropes (n <= ``kkt.DENSE_ROPE_MAX``), the dense [C | K] rope blocks of the load
+    `jaxhoist.kkt.KKTFactor` of the step matrix M + gamma' dt C + beta' dt^2 K and, where
+    `dense_load` takes them, the dense [C | K] rope blocks of the load
     (`jaxhoist.assembly.load_matrix`) (both None when not asked for). They depend on
     parameters, l, v, a and dt only: under ``vmap`` over drive deviations they are unbatched,
     computed once for the whole batch."""
@@ -99,6 +98,20 @@ class Context(NamedTuple):
     batch_axis: str | None = None
     shared: bool = False
     split: bool = True
+
+
+def dense_load(cfg: SolverConfig, ctx: Context) -> bool:
+    """Whether the step's load F - C V - K Q uses the dense [C | K] rope blocks (`Frame.ck`).
+
+    Only for short ropes in a batch whose designs share the parameters: the product is then
+    one GEMM across the designs (a 256-design deviation sweep 1.4x faster than with the element
+    form). A single run gains nothing from the dense blocks (their assembly is a scatter-add),
+    and a batch with its own parameters per design would form them per design and step (a
+    scatter-add per design, serial on the CPU) and multiply them with a batched GEMV: the
+    element form is 1.2x faster for one run, 2.0x for a 64-design parameter sweep. Measured
+    side by side in one process (benchmarks/RESULTS.md).
+    """
+    return cfg.n_elements <= DENSE_ROPE_MAX and ctx.batch_axis is not None and ctx.shared
 
 
 def prepare(
@@ -148,7 +161,7 @@ def frame(params, profile, dev, cfg: SolverConfig, ctx: Context, t, dt, side: in
         db, ddb = jnp.concatenate([db, zero]), jnp.concatenate([ddb, zero])
     system = assemble(params, l, v, a, cfg.n_elements, ctx.basis, cfg.formulation)
     fac = factor(step_matrix(system, dt, co.beta_eff, co.gamma_eff), ctx.shared) if factored else None
-    ck = load_matrix(system.C, system.K) if factored and DENSE_LOAD and cfg.n_elements <= DENSE_ROPE_MAX else None
+    ck = load_matrix(system.C, system.K) if factored and dense_load(cfg, ctx) else None
     return Frame(l, system, b, db, ddb, e, comp, fac, ck)
 
 
@@ -185,5 +198,5 @@ def plans(params, profile, dev, cfg: SolverConfig, ctx: Context, i0, count: int)
     co = coefficients(cfg)
     fac = factor(step_matrix(pl.frame.system, cfg.dt, co.beta_eff, co.gamma_eff), ctx.shared, unroll=True)
     sys_ = pl.frame.system
-    ck = jax.vmap(load_matrix)(sys_.C, sys_.K) if DENSE_LOAD and cfg.n_elements <= DENSE_ROPE_MAX else None
+    ck = jax.vmap(load_matrix)(sys_.C, sys_.K) if dense_load(cfg, ctx) else None
     return pl._replace(frame=pl.frame._replace(factor=fac, ck=ck))

@@ -9,6 +9,7 @@ static state). Host-side (numpy) metrics, the resonance margin and the JSON `sum
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
@@ -44,11 +45,24 @@ def _smooth_max(x, where, sharpness, axis):
     return jnp.squeeze(m, axis) + jnp.log(jnp.sum(z, axis=axis)) / sharpness
 
 
+def rope_mean(T):
+    """Mean over the rope axis ``(..., k)`` -> ``(..., 1)``, as a sum of the k slices.
+
+    Not ``jnp.mean``: XLA's CPU backend turns a reduction over a minor axis of 2 or 3 into a
+    library call that is ~10x slower than the elementwise sum (it dominated the tolerance
+    optimisation, whose arrays are ``(samples, steps, k)``).
+    """
+    k = T.shape[-1]
+    return functools.reduce(jnp.add, [T[..., i : i + 1] for i in range(k)]) / k
+
+
 def imbalance_series(res):
     """max_i |T_i - mean_j T_j| / mean_j T_j of the bottom tensions, shape ``(..., steps)``."""
     T = res.tension_bottom
-    mean = jnp.mean(T, axis=-1, keepdims=True)
-    return jnp.max(jnp.abs(T - mean), axis=-1) / jnp.squeeze(mean, -1)
+    mean = rope_mean(T)
+    dev = jnp.abs(T - mean)
+    peak = functools.reduce(jnp.maximum, (dev[..., i] for i in range(T.shape[-1])))  # as rope_mean
+    return peak / jnp.squeeze(mean, -1)
 
 
 def tension_imbalance(res, smooth: bool = False, settle: float = SETTLE, sharpness: float = SHARPNESS):
@@ -65,7 +79,7 @@ def tension_imbalance(res, smooth: bool = False, settle: float = SETTLE, sharpne
     if not smooth:
         return jnp.max(jnp.where(late, imbalance_series(res), -jnp.inf), axis=-1)
     T = res.tension_bottom
-    mean = jnp.mean(T, axis=-1, keepdims=True)
+    mean = rope_mean(T)
     dev = jnp.sqrt((T - mean) ** 2 + (1e-9 * mean) ** 2) / mean  # smooth |.| at 0
     k = T.shape[-1]
     flat = dev.reshape((*dev.shape[:-2], -1))
@@ -218,7 +232,7 @@ def tension_deviation(res: Result, settle: float = SETTLE) -> TensionDeviation:
     ``overall`` equals `tension_imbalance` (hard).
     """
     T = res.tension_bottom
-    mean = jnp.mean(T, axis=-1, keepdims=True)
+    mean = rope_mean(T)
     per = _extreme(jnp.abs(T - mean) / mean, res.t, _late(res, settle)[..., None], largest=True)
     rope = jnp.argmax(per.value, axis=-1)
 

@@ -61,7 +61,14 @@ def superpose(basis, xi, kappa, alpha, field: str = "tension_bottom"):
     T0 = T[0]
     dxi, dc, ds = T[1 : k + 1] - T0, T[k + 1 : 2 * k + 1] - T0, T[2 * k + 1 :] - T0
     coef = (xi, kappa * jnp.cos(alpha), kappa * jnp.sin(alpha))
-    return T0 + sum(jnp.einsum("si,itr->str", c, d) for c, d in zip(coef, (dxi, dc, ds)))
+    # A sum of 3k broadcast products, not einsums: a contraction over k = 2 or 3 is a poor
+    # matrix product (0.5 GFLOP/s here); as products it fuses with the metric that follows into
+    # one pass over (S, steps, k) (the tolerance optimisation: 2.4x per Adam step, measured).
+    out = T0
+    for c, d in zip(coef, (dxi, dc, ds)):
+        for i in range(k):
+            out = out + c[..., i, None, None] * d[i]
+    return out
 
 
 class TensionHistory(NamedTuple):

@@ -45,6 +45,20 @@ def test_sweep_over_params_leaf(paper_params, paper_profile):
     np.testing.assert_allclose(np.asarray(res.tension_bottom[:, 0, 0]), np.asarray(m) * 9.81 / 2, rtol=2e-3)
 
 
+def test_parameter_sweep_equals_single_runs(paper_params, paper_profile):
+    # A parameter batch takes the element form of the load (jaxhoist.frames.dense_load), a
+    # single run the dense [C | K] blocks: two code paths, one answer.
+    cfg = CFG.replace(t_end=0.5)
+    m, qa = jnp.array([18e3, 22e3]), jnp.array([0.9, 1.1]) * paper_params.Qa
+    params = jax.vmap(lambda a, b: paper_params.replace(m_c=a, Qa=b))(m, qa)
+    dev = jh.DriveDeviation.paper(xi=5e-4)
+    res = jh.sweep(params, paper_profile, dev, cfg)
+    for i in range(2):
+        one = jh.simulate(paper_params.replace(m_c=float(m[i]), Qa=qa[i]), paper_profile, dev, cfg)
+        np.testing.assert_allclose(np.asarray(res.tension_bottom[i]), np.asarray(one.tension_bottom), rtol=1e-10)
+        np.testing.assert_allclose(np.asarray(res.tension_top[i]), np.asarray(one.tension_top), rtol=1e-10)
+
+
 def test_per_rope_fields_are_never_taken_as_a_batch(paper_params, paper_profile):
     # Two designs on a two-rope hoist: lobes (1, 2) per rope, unbatched, beside xi of shape
     # (2, 2). Rank decides (1-d deviation fields are per rope), never a length compared with k.

@@ -53,6 +53,20 @@ def test_infeasible_limit_is_reported():
     assert res.imbalance_at_zero > 0.005
 
 
+def test_superpose_is_the_linear_combination_of_the_basis():
+    # An independent statement of the superposition formula (einsum over the 3k unit responses).
+    k, steps, S = 3, 17, 5
+    rng = np.random.default_rng(0)
+    T = rng.normal(size=(3 * k + 1, steps, k))
+    xi, kappa, alpha = rng.normal(size=(S, k)), rng.uniform(size=(S, k)), rng.uniform(0, 6.3, size=(S, k))
+    basis = design.TensionHistory(np.zeros((3 * k + 1, steps)), jnp.asarray(T))
+    d = T[1:] - T[0]
+    coef = np.concatenate([xi, kappa * np.cos(alpha), kappa * np.sin(alpha)], axis=1)  # (S, 3k)
+    want = T[0] + np.einsum("sj,jtr->str", coef, d)
+    got = design.superpose(basis, jnp.asarray(xi), jnp.asarray(kappa), jnp.asarray(alpha))
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-12, atol=1e-12)
+
+
 def test_superposition_is_exact_and_allocation_feasible():
     cfg = CFG.replace(t_end=10.0)
     alloc = design.allocate_tolerances(0.10, samples=32, config=cfg, steps=100, verify=4, confidence=None)

@@ -33,6 +33,18 @@ def test_hard_metrics_closed_form():
     assert float(metrics.slack_fraction(r)) == 0.0
 
 
+@pytest.mark.parametrize("k", [1, 2, 3, 4])
+def test_rope_mean_and_imbalance_for_any_rope_count(k):
+    T = np.random.default_rng(k).uniform(50e3, 150e3, size=(3, 40, k))
+    np.testing.assert_allclose(np.asarray(metrics.rope_mean(jnp.asarray(T))), T.mean(-1, keepdims=True), rtol=1e-15)
+    t = np.broadcast_to(np.linspace(0.0, 20.0, 40), (3, 40))
+    mean = T.mean(-1, keepdims=True)
+    want = np.where(t >= 5.0, np.max(np.abs(T - mean), -1) / mean[..., 0], -np.inf).max(-1)
+    np.testing.assert_allclose(np.asarray(metrics.tension_imbalance(_R(t, T))), want, rtol=1e-14)
+    soft = np.asarray(metrics.tension_imbalance(_R(t, T), smooth=True))
+    assert np.all(soft >= want - 1e-12) and np.all(soft <= want + np.log(40 * k) / metrics.SHARPNESS)
+
+
 def test_smooth_imbalance_bounds_and_converges():
     r = _synthetic()
     hard = float(metrics.tension_imbalance(r))
