@@ -65,13 +65,12 @@ def side_by_side(cfg: jh.SolverConfig, B: int, choices: dict, repeats: int = 5, 
 
     n, split = n_records(PROFILE, cfg), split_needed(PROFILE, cfg)
     dev1 = jh.DriveDeviation.paper(xi=5e-4)
-    cases = [("single", P, dev1), (f"parameter sweep B = {B}", parameters(B), dev1)]
+    cases = [("single", P, dev1, False), (f"parameter sweep B = {B}", parameters(B), dev1, False)]
     if deviation_batch:
-        cases.append((f"deviation sweep B = {deviation_batch}", P, deviations(deviation_batch, *TIGHT)))
+        cases.append((f"deviation sweep B = {deviation_batch}", P, deviations(deviation_batch, *TIGHT), True))
     rows = []
-    for kind, params, devs in cases:
+    for kind, params, devs, shared in cases:  # shared: the designs share the parameters
         p_axes, d_axes, size = batch_axes(params, devs) if kind != "single" else (None, None, 1)
-        shared = kind.startswith("deviation")
         progs = {}
         for name, choice in choices.items():
             with choice():
