@@ -22,7 +22,7 @@ import numpy as np
 
 import jaxhoist as jh
 
-from .throughput import throughput
+from .throughput import throughput, tolerance_cli
 
 HERE = Path(__file__).parent
 P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
@@ -256,9 +256,25 @@ def f(x):
     dev = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=jnp.stack([0.0 * x, x]))
     return metrics.tension_imbalance(jh.simulate(P, prof, dev, cfg), smooth=True)
 fn = jax.jit(f) if mode == "forward" else jax.jit(jax.grad(f))
-jax.block_until_ready(fn(1e-4))
-t = time.perf_counter(); jax.block_until_ready(fn(1e-4)); run = time.perf_counter() - t
-print(json.dumps({"run_s": run, "max_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+rss = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+start = rss()
+compiled = fn.lower(1e-4).compile()
+after_compile = rss()
+jax.block_until_ready(compiled(1e-4))
+t = time.perf_counter(); jax.block_until_ready(compiled(1e-4)); run = time.perf_counter() - t
+temp = compiled.memory_analysis().temp_size_in_bytes / 2**20
+out = {"run_s": run, "max_rss_MB": rss(), "compile_rss_MB": after_compile - start,
+       "run_rss_MB": rss() - after_compile, "xla_temp_MB": temp}
+if mode == "gradient":  # the forward run timed in the same process, after: the ratio side by side
+    fwd = jax.jit(f).lower(1e-4).compile()
+    jax.block_until_ready(fwd(1e-4))
+    pairs = []
+    for _ in range(2):
+        t = time.perf_counter(); jax.block_until_ready(fwd(1e-4)); a = time.perf_counter() - t
+        t = time.perf_counter(); jax.block_until_ready(compiled(1e-4)); b = time.perf_counter() - t
+        pairs.append((a, b))
+    out["side_by_side_s"] = min(pairs, key=lambda p: p[0] + p[1])
+print(json.dumps(out))
 """
 
 
@@ -269,7 +285,8 @@ def gradient(t_end):
             [sys.executable, "-c", _GRAD_SCRIPT, mode, str(t_end)], capture_output=True, text=True, check=True
         )
         out[mode] = json.loads(proc.stdout.strip().splitlines()[-1])
-    out["time_ratio"] = out["gradient"]["run_s"] / out["forward"]["run_s"]
+    forward_s, gradient_s = out["gradient"]["side_by_side_s"]
+    out["time_ratio"] = gradient_s / forward_s
     out["extra_rss_MB"] = out["gradient"]["max_rss_MB"] - out["forward"]["max_rss_MB"]
     out["t_end"] = "full descent (112 s)" if t_end is None else t_end
     return out
@@ -301,6 +318,7 @@ def _markdown(res):
         ("scaling", _md_scaling),
         ("batch", _md_batch),
         ("throughput", _md_throughput),
+        ("tolerance", _md_tolerance),
         ("gradient", _md_gradient),
     ):
         sec = res.get(name)
@@ -407,14 +425,31 @@ def _md_throughput(res, t):
     return markdown(t)
 
 
+def _md_tolerance(res, c):
+    from .throughput import tolerance_markdown
+
+    return tolerance_markdown(c)
+
+
 def _md_gradient(res, g):
     return [
         f"## Gradient of the smooth imbalance ({g['t_end']}, checkpointed scan)",
         "",
-        f"- time: **{g['time_ratio']:.2f}x** the forward run ({g['gradient']['run_s']:.1f} s vs {g['forward']['run_s']:.1f} s)",
+        f"- time: **{g['time_ratio']:.2f}x** the forward run, side by side in one process "
+        f"({g['gradient']['side_by_side_s'][1]:.1f} s vs {g['gradient']['side_by_side_s'][0]:.1f} s)",
         f"- peak memory (max RSS of a fresh process, compilation included): gradient {g['gradient']['max_rss_MB']:.0f} MB, "
         f"forward {g['forward']['max_rss_MB']:.0f} MB: **+{g['extra_rss_MB']:.0f} MB**",
-    ]
+    ] + (
+        [
+            f"- of which compilation (max RSS after compiling over before): gradient "
+            f"{g['gradient']['compile_rss_MB']:.0f} MB, forward {g['forward']['compile_rss_MB']:.0f} MB; running "
+            f"then adds {g['gradient']['run_rss_MB']:.0f} MB and {g['forward']['run_rss_MB']:.0f} MB; XLA's "
+            f"buffers of the run itself (`memory_analysis().temp_size_in_bytes`, checkpointed: O(sqrt(records))): "
+            f"{g['gradient']['xla_temp_MB']:.1f} MB and {g['forward']['xla_temp_MB']:.1f} MB",
+        ]
+        if "compile_rss_MB" in g["gradient"]
+        else []
+    )
 
 
 def _md_targets(res):
@@ -451,12 +486,12 @@ def _md_targets(res):
             f"| compile time per configuration | <= 10 s | {min(r['compile_s'] for r in t['rows']):.0f} to "
             f"{max(r['compile_s'] for r in t['rows']):.0f} s |",
         ]
-        if "tolerance_cli" in t:
-            L += [f"| `jaxhoist tolerance --samples 64` end to end | <= 30 s | {t['tolerance_cli']['wall_s']:.0f} s |"]
+    if _ok(res, "tolerance"):
+        L += [f"| `jaxhoist tolerance --samples 64` end to end | <= 30 s | {res['tolerance']['wall_s']:.0f} s |"]
     if _ok(res, "gradient"):
         g = res["gradient"]
         L += [
-            f"| gradient | <= 4x forward, <= 256 MB over forward | {g['time_ratio']:.1f}x, +{g['extra_rss_MB']:.0f} MB |"
+            f"| gradient | <= 3x forward, <= 256 MB over forward | {g['time_ratio']:.1f}x, +{g['extra_rss_MB']:.0f} MB |"
         ]
     return L
 
@@ -469,6 +504,7 @@ def _sections(q):
         ("scaling", lambda: scaling((5, 10) if q else (5, 10, 20, 40, 80), 0.5 if q else 2.0)),
         ("batch", lambda: batch((1, 8) if q else (1, 8, 32, 96), 0.5 if q else 2.0)),
         ("throughput", lambda: throughput(q)),
+        ("tolerance", tolerance_cli),
         ("gradient", lambda: gradient(2.0 if q else None)),
     ]
     return dict(steps)
@@ -499,7 +535,7 @@ def main(argv=None):
             "quick": q,
         }
     }
-    names = [n for n in _sections(q) if not (q and n == "single_descent")]
+    names = [n for n in _sections(q) if not (q and n in ("single_descent", "tolerance"))]
     out_json = HERE / ("results_quick.json" if q else "results.json")
     if args.only:
         wanted = [n.strip() for n in args.only.split(",")]

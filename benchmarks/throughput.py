@@ -6,8 +6,8 @@ only in ``DriveDeviation``: they share assembly and factorisation) and parameter
 (designs differing in ``HoistParams`` leaves: per-design work, vectorised across designs), the
 NumPy peer in the same run, the split of one (batched) step from
 `jaxhoist.timing.time_batched_step`, the rope factorisations side by side (block Thomas against
-cyclic reduction; unrolled against looped), slack-heavy against tight sweeps over full descents,
-and the ``jaxhoist tolerance`` command end to end.
+cyclic reduction; unrolled against looped), slack-heavy against tight sweeps over full descents;
+and (a section of its own) the ``jaxhoist tolerance`` command end to end.
 """
 
 from __future__ import annotations
@@ -230,18 +230,6 @@ def throughput(quick: bool) -> dict:
         "ratio": sweeps["slack-heavy"]["us_per_design_step"] / sweeps["tight"]["us_per_design_step"],
     }
 
-    if not quick:
-        with tempfile.TemporaryDirectory() as tmp:
-            cmd = [sys.executable, "-m", "jaxhoist.cli", "tolerance", "--limit", "0.10", "--samples", "64"]
-            cmd += ["--out", str(Path(tmp) / "tolerance.json")]
-            t0 = time.perf_counter()
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            out["tolerance_cli"] = {
-                "command": "jaxhoist tolerance --limit 0.10 --samples 64",
-                "wall_s": time.perf_counter() - t0,
-                "returncode": proc.returncode,
-                "stderr_tail": proc.stderr.strip().splitlines()[-1:] if proc.returncode else [],
-            }
     return out
 
 
@@ -347,10 +335,36 @@ def markdown(t: dict) -> list[str]:
         f"sweeps of B = {s['B']} over {s['t_end_s']:g} s: **{s['ratio']:.2f}x** per design-step "
         f"({s['slack-heavy']['us_per_design_step']:.2f} vs {s['tight']['us_per_design_step']:.2f} us).",
     ]
-    if "tolerance_cli" in t:
-        c = t["tolerance_cli"]
-        L += [
-            "",
-            f"`{c['command']}` end to end (verification included): **{c['wall_s']:.0f} s** (exit {c['returncode']}).",
-        ]
     return L
+
+
+def tolerance_cli() -> dict:
+    """``jaxhoist tolerance --limit 0.10 --samples 64`` end to end in a fresh process (verification
+    included): wall time [s] and the elapsed time of its two sweeps (their progress lines)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "jaxhoist.cli", "tolerance", "--limit", "0.10", "--samples", "64"]
+        cmd += ["--out", str(Path(tmp) / "tolerance.json")]
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+    # "sweep: 100.0%  7/7 designs  elapsed   16.0 s": the basis runs, then the verification.
+    done = [line for line in proc.stderr.replace("\r", "\n").splitlines() if "100.0%" in line and "elapsed" in line]
+    return {
+        "command": "jaxhoist tolerance --limit 0.10 --samples 64",
+        "wall_s": wall,
+        "sweeps_s": [float(line.split("elapsed")[1].split()[0]) for line in done],
+        "returncode": proc.returncode,
+        "stderr_tail": proc.stderr.strip().splitlines()[-1:] if proc.returncode else [],
+    }
+
+
+def tolerance_markdown(c: dict) -> list[str]:
+    """RESULTS.md lines of `tolerance_cli`."""
+    sweeps = " and ".join(f"{s:.1f} s" for s in c["sweeps_s"])
+    return [
+        "## The tolerance command",
+        "",
+        f"`{c['command']}` end to end (verification included): **{c['wall_s']:.0f} s** (exit {c['returncode']}); "
+        f"its basis and verification sweeps took {sweeps} (compilation included; the verification compiles "
+        "in the background during the basis runs, `jaxhoist.compile_ahead`).",
+    ]

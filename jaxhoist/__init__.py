@@ -17,7 +17,7 @@ import jax as _jax
 _jax.config.update("jax_enable_x64", True)
 
 from . import design, equaliser, metrics, stroke_design  # noqa: E402
-from .batch import sweep  # noqa: E402
+from .batch import compile_ahead, sweep  # noqa: E402
 from .deviation import DriveDeviation  # noqa: E402
 from .driver import simulate  # noqa: E402
 from .emergency import EmergencyStop  # noqa: E402
@@ -47,6 +47,7 @@ __all__ = [
     "TabulatedProfile",
     "TrapezoidalProfile",
     "__version__",
+    "compile_ahead",
     "design",
     "equaliser",
     "metrics",

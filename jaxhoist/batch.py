@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import math
+import threading
 import warnings
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -97,8 +101,24 @@ def take(tree, axes, idx):
     return jax.tree_util.tree_map(lambda x, a: x if a is None else x[idx], tree, axes, is_leaf=lambda x: x is None)
 
 
+class BatchProgram:
+    """One chunk's jitted, vmapped simulation (`compiled_batch`) and the background compilation
+    of it that `compile_ahead` may have started: a call waits for that compilation instead of
+    repeating it."""
+
+    def __init__(self, fn: Callable) -> None:
+        self.fn = fn
+        self.pending: concurrent.futures.Future | None = None
+
+    def __call__(self, *args):
+        if self.pending is not None:
+            # Its outcome is the jit cache's: on failure the call compiles again, and raises.
+            concurrent.futures.wait([self.pending])
+        return self.fn(*args)
+
+
 @functools.lru_cache(maxsize=32)
-def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, split=True):
+def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, split=True) -> BatchProgram:
     """One compiled, vmapped simulation per (config, length, batch layout, devices): reused
     across chunks and across calls (no re-tracing)."""
     p_axes = jax.tree_util.tree_unflatten(p_tree, p_leaves)
@@ -113,8 +133,103 @@ def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, s
     )
     if devices:
         mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-        return jax.jit(fn, out_shardings=jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
-    return jax.jit(fn)
+        out = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+        return BatchProgram(jax.jit(fn, out_shardings=out))
+    return BatchProgram(jax.jit(fn))
+
+
+class Plan(NamedTuple):
+    """How `sweep` runs a batch: the program of one chunk, the chunk size, the batch layout
+    (`batch_axes`) and how a chunk's inputs are placed on the devices."""
+
+    program: BatchProgram
+    chunk: int
+    p_axes: object
+    d_axes: object
+    size: int
+    shard: Callable
+
+
+def plan(params, profile, deviations, config, devices, chunk_size) -> Plan:
+    """Validate a batch (see `sweep`) and choose its chunk program (ValueError on bad input)."""
+    p_axes, d_axes, B = batch_axes(params, deviations)
+    params_module.check_values(params)
+    deviation_module.check_values(deviations)
+    check_inputs(take(params, p_axes, 0), profile, take(deviations, d_axes, 0), config)
+    limits.check_run(take(params, p_axes, 0), profile, config, designs=B, chunk=chunk_size)
+    n_rec = n_records(profile, config)
+    if not (isinstance(chunk_size, int) and not isinstance(chunk_size, bool) and chunk_size >= 1):
+        raise ValueError(f"chunk_size = {chunk_size!r} must be an integer >= 1")
+    n_dev = len(devices) if devices else 1
+    chunk = min(chunk_size, B)
+    chunk = int(math.ceil(chunk / n_dev) * n_dev)  # a multiple of the device count
+    is_none = lambda x: x is None
+    p_leaves, p_tree = jax.tree_util.tree_flatten(p_axes, is_leaf=is_none)
+    d_leaves, d_tree = jax.tree_util.tree_flatten(d_axes, is_leaf=is_none)
+    layout = (p_tree, tuple(p_leaves), d_tree, tuple(d_leaves))
+    program = compiled_batch(config, n_rec, *layout, tuple(devices) if devices else None, split_needed(profile, config))
+    if devices:
+        mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+        batched = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+        replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+
+        def shard(tree, axes):
+            return jax.tree_util.tree_map(
+                lambda x, a: jax.device_put(x, replicated if a is None else batched), tree, axes, is_leaf=is_none
+            )
+    else:
+
+        def shard(tree, axes):
+            return tree
+
+    return Plan(program, chunk, p_axes, d_axes, B, shard)
+
+
+def chunk_inputs(pl: Plan, params, deviations, first: int):
+    """The ``(params, deviations)`` of the chunk that starts at design ``first``, placed on the
+    devices; the last chunk is padded with the last design."""
+    idx = np.minimum(np.arange(first, first + pl.chunk), pl.size - 1)
+    return pl.shard(take(params, pl.p_axes, idx), pl.p_axes), pl.shard(take(deviations, pl.d_axes, idx), pl.d_axes)
+
+
+def compile_ahead(
+    params: HoistParams,
+    profile,
+    deviations: DriveDeviation,
+    config: SolverConfig = SolverConfig(),  # noqa: B008  (frozen, hashable default)
+    devices=None,
+    chunk_size: int = 32,
+) -> concurrent.futures.Future:
+    """Compile the program that a `sweep` of these inputs runs, in a background thread.
+
+    Only the layout matters (which leaves are batched, B, the shapes, ``config``, the
+    profile's kind), not the values: a later `sweep` of inputs laid out the same way runs
+    without compiling, and one that starts while this compilation is in flight waits for it.
+    Use it to compile while something else runs (``jaxhoist tolerance`` compiles its
+    verification sweep during the basis runs). The inputs are validated now, as `sweep`
+    validates them (ValueError).
+
+    Returns:
+        A `concurrent.futures.Future` that completes (result None) when the program is
+        compiled; a compilation error is its exception (and the `sweep` raises it too).
+    """
+    pl = plan(params, profile, deviations, config, devices, chunk_size)
+    pending = pl.program.pending
+    if pending is not None and not (pending.done() and pending.exception() is not None):
+        return pending  # compiled, or in flight (a failed compilation is tried again)
+    p, d = chunk_inputs(pl, params, deviations, 0)
+    future: concurrent.futures.Future = concurrent.futures.Future()
+
+    def work():
+        try:
+            pl.program.fn.lower(p, profile, d).compile()
+            future.set_result(None)
+        except BaseException as err:  # handed to whoever waits on the future
+            future.set_exception(err)
+
+    pl.program.pending = future
+    threading.Thread(target=work, name="jaxhoist-compile-ahead", daemon=True).start()
+    return future
 
 
 def sweep(
@@ -149,41 +264,13 @@ def sweep(
     Returns:
         A `jaxhoist.Result` with a leading batch axis ``(B, ...)`` on every field.
     """
-    p_axes, d_axes, B = batch_axes(params, deviations)
-    params_module.check_values(params)
-    deviation_module.check_values(deviations)
-    check_inputs(take(params, p_axes, 0), profile, take(deviations, d_axes, 0), config)
-    limits.check_run(take(params, p_axes, 0), profile, config, designs=B, chunk=chunk_size)
-    n_rec = n_records(profile, config)
-    if not (isinstance(chunk_size, int) and not isinstance(chunk_size, bool) and chunk_size >= 1):
-        raise ValueError(f"chunk_size = {chunk_size!r} must be an integer >= 1")
-    n_dev = len(devices) if devices else 1
-    chunk = min(chunk_size, B)
-    chunk = int(math.ceil(chunk / n_dev) * n_dev)  # a multiple of the device count
-    is_none = lambda x: x is None
-    pl, pt = jax.tree_util.tree_flatten(p_axes, is_leaf=is_none)
-    dl, dtree = jax.tree_util.tree_flatten(d_axes, is_leaf=is_none)
-    split = split_needed(profile, config)
-    fn = compiled_batch(config, n_rec, pt, tuple(pl), dtree, tuple(dl), tuple(devices) if devices else None, split)
-    if devices:
-        mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-        batched = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-        replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-
-        def shard(tree, axes):
-            return jax.tree_util.tree_map(
-                lambda x, a: jax.device_put(x, replicated if a is None else batched), tree, axes, is_leaf=is_none
-            )
-    else:
-
-        def shard(tree, axes):
-            return tree
-
+    pl = plan(params, profile, deviations, config, devices, chunk_size)
+    B, chunk = pl.size, pl.chunk
     parts = []
     with Progress("sweep", B, enabled=progress) as bar:
         for first in range(0, B, chunk):
-            idx = np.minimum(np.arange(first, first + chunk), B - 1)  # pad the last chunk with the last design
-            out = fn(shard(take(params, p_axes, idx), p_axes), profile, shard(take(deviations, d_axes, idx), d_axes))
+            p, d = chunk_inputs(pl, params, deviations, first)
+            out = pl.program(p, profile, d)
             keep = min(chunk, B - first)
             parts.append(jax.tree_util.tree_map(lambda x, keep=keep: np.asarray(x)[:keep], out))
             bar.update(min(first + chunk, B), f"{min(first + chunk, B)}/{B} designs")

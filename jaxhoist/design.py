@@ -25,7 +25,7 @@ import optax
 
 from . import equaliser as eqm
 from . import metrics
-from .batch import sweep
+from .batch import compile_ahead, sweep
 from .deviation import DriveDeviation
 from .driver import simulate
 from .motion import TrapezoidalProfile
@@ -39,6 +39,7 @@ from .superposition import (
     basis_responses,
     bound_rank,
     check_basis,
+    drum_deviations,
     drum_imbalance,
     sample_p95,
     superposable,
@@ -194,6 +195,15 @@ class ToleranceAllocation(NamedTuple):
     bound_rank: int | None = None
 
 
+def compile_verification(params: HoistParams, profile, config: SolverConfig, verify: int):
+    """Start compiling the full-model sweep of ``verify`` drums that `allocate_tolerances`
+    verifies with, in the background (`jaxhoist.compile_ahead`); None when ``verify`` is 0."""
+    if not verify:
+        return None
+    zero = jnp.zeros((verify, params.n_ropes))
+    return compile_ahead(params, profile, drum_deviations(0.0, 0.0, (zero, zero, zero)), config.replace(slack="hard"))
+
+
 def allocate_tolerances(
     limit: float = 0.10,
     c_xi: float = 1.0,
@@ -248,6 +258,7 @@ def allocate_tolerances(
     params = HoistParams.paper() if params is None else params
     profile = TrapezoidalProfile() if profile is None else profile
     k = params.n_ropes
+    compile_verification(params, profile, config, verify)  # compiles while the basis runs, Adam steps
     if basis is None:
         basis = basis_responses(params, profile, config, progress=progress)
     else:
@@ -309,13 +320,7 @@ def allocate_tolerances(
     v_p95 = v_err = None
     if verify:
         vd = uniform_draws(jax.random.PRNGKey(seed + 1), verify, k)
-        u, v, a = vd
-        devs = DriveDeviation(
-            kappa_s=t_kappa * v,
-            lobes=jnp.broadcast_to(jnp.arange(1, k + 1, dtype=jnp.float64), v.shape),
-            alpha=a,
-            xi=t_xi * u,
-        )
+        devs = drum_deviations(t_xi, t_kappa, vd)
         res = sweep(params, profile, devs, config.replace(slack="hard"), progress=progress)
         imb_sim = np.asarray(metrics.tension_imbalance(res, settle=settle))
         if within:  # the full model's stops cap |y| at the stroke: a drum that reaches one scores limit

@@ -9,6 +9,7 @@ tolerance tools of `jaxhoist.design` evaluate thousands of drums this way, diffe
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -90,6 +91,16 @@ def uniform_draws(key, samples: int, k: int):
     )
 
 
+def drum_deviations(t_xi, t_kappa, draws) -> DriveDeviation:
+    """The `DriveDeviation` ``(S, k)`` of drum draws (`uniform_draws`) at tolerances ``t_xi``,
+    ``t_kappa`` [-]: xi = t_xi u, kappa_s = t_kappa v, phase alpha, lobes 1..k (the full
+    model's inputs for what `superpose` superposes)."""
+    u, v, alpha = draws
+    k = u.shape[-1]
+    lobes = jnp.broadcast_to(jnp.arange(1, k + 1, dtype=jnp.float64), v.shape)
+    return DriveDeviation(kappa_s=t_kappa * v, lobes=lobes, alpha=alpha, xi=t_xi * u)
+
+
 def superposable(params: HoistParams, config: SolverConfig) -> bool:
     """Whether the runs of ``params`` under ``config`` are exactly linear in the deviation, so
     that `superpose` gives them: tight ropes (slack "off") and no equaliser (its stops switch)."""
@@ -110,34 +121,58 @@ def drum_imbalance(basis, xi, kappa, alpha, settle=metrics.SETTLE, smooth=True):
     return metrics.tension_imbalance(TensionHistory(t, T), smooth=smooth, settle=settle)
 
 
+def drum_values(basis, xi, kappa, alpha, settle=metrics.SETTLE, smooth=True, stroke=None, limit=None):
+    """The value each drum ``(S, k)`` is judged by, ``(S,)`` [-]: its peak imbalance
+    (`drum_imbalance`), or with ``stroke`` [m] and ``limit`` [-] the larger of that and
+    limit x peak_t,i |y_i| / stroke (within ``limit`` when the drum also stays within the stroke)."""
+    imb = drum_imbalance(basis, xi, kappa, alpha, settle, smooth)
+    if stroke is not None:
+        y = superpose(basis, xi, kappa, alpha, "equaliser_stroke")
+        imb = jnp.maximum(imb, limit * jnp.max(jnp.abs(y), axis=(-2, -1)) / stroke)
+    return imb
+
+
 def sample_p95(
     basis, t_xi, t_kappa, draws, settle=metrics.SETTLE, smooth=True, q=0.95, rank=None, stroke=None, limit=None
 ):
     """95th percentile of the imbalance over reparameterised drum draws (differentiable).
 
-    With ``stroke`` [m] (an equaliser's) and ``limit`` [-], each drum's value is the larger of
-    its imbalance and limit x peak_t,i |y_i| / stroke: the percentile is within ``limit`` when
-    the drums meet the imbalance limit and stay within the stroke.
+    With ``stroke`` [m] and ``limit`` [-] each drum's value is that of `drum_values`.
 
     Args:
-        basis: `basis_responses`. t_xi, t_kappa: Tolerances [-]. draws: `uniform_draws`.
+        basis: `basis_responses`. t_xi, t_kappa: Tolerances [-]. draws: `uniform_draws`
+            (S drums).
         settle: Settling time [s]. smooth: Smooth maximum over time (differentiable).
-        q: The quantile.
-        rank: When given, return the ``rank``-th smallest imbalance instead of the sample
+        q: The quantile (a Python float; linear interpolation between order statistics, as
+            `jax.numpy.quantile`).
+        rank: When given, return the ``rank``-th smallest value instead of the sample
             quantile (an order-statistics bound, `bound_rank`).
         stroke, limit: See above (both or neither).
 
     Returns:
-        ``(quantile or bound, imbalances (S,))``.
+        ``(quantile or bound, values (S,))``; NaN when any value is NaN.
     """
     u, v, alpha = draws
-    imb = drum_imbalance(basis, t_xi * u, t_kappa * v, alpha, settle, smooth)
-    if stroke is not None:
-        y = superpose(basis, t_xi * u, t_kappa * v, alpha, "equaliser_stroke")
-        imb = jnp.maximum(imb, limit * jnp.max(jnp.abs(y), axis=(-2, -1)) / stroke)
+
+    def values(idx):
+        return drum_values(basis, t_xi * u[idx], t_kappa * v[idx], alpha[idx], settle, smooth, stroke, limit)
+
+    imb = values(slice(None))
+    n = imb.shape[0]
     if rank is not None:
-        return jnp.sort(imb)[rank - 1], imb
-    return jnp.quantile(imb, q), imb
+        picks, weights = [rank - 1], [1.0]
+    else:  # the interpolation weights of jax.numpy.quantile's "linear" method
+        pos = q * (n - 1)
+        high = pos - math.floor(pos)
+        picks, weights = [math.floor(pos), min(math.ceil(pos), n - 1)], [1.0 - high, high]
+    # The order statistic's derivative is that of the one or two drums it picks: found on the
+    # values, then recomputed alone, so a derivative costs those drums instead of all S (the
+    # tangents of the other drums are dead code; forward mode per Adam step of
+    # `jaxhoist.design.allocate_tolerances`: 8x cheaper, measured).
+    order = jnp.argsort(jax.lax.stop_gradient(imb))
+    picked = values(order[jnp.asarray(picks)])
+    value = functools.reduce(jnp.add, [w * picked[j] for j, w in enumerate(weights)])
+    return jnp.where(jnp.any(jnp.isnan(imb)), jnp.nan, value), imb
 
 
 def bound_rank(n: int, q: float = 0.95, confidence: float = 0.95) -> int:

@@ -106,10 +106,10 @@ def thomas_factor(L, D, U, unroll: bool = False) -> ThomasFactor:
     Args:
         L, D, U: ``(m, 4, 4, *batch)``, entries major.
         unroll: The m pivots written out, with unrolled block products
-            (`jaxhoist.tridiagonal.mm`): fastest, about m x 6 times the program; for the
-            factorisations of the time loop's common path. False: one `jax.lax.scan` over the
-            pivots (one copy of a pivot in the program: the initial state's and the restarts'
-            solves, which run rarely, compile in a fraction of the time).
+            (`jaxhoist.tridiagonal.mm`): about m x 6 times the program; it pays only where
+            each design owns its factor (the step plans of parameter sweeps,
+            `jaxhoist.frames.unrolled_factor`). False: one `jax.lax.scan` over the pivots
+            (one copy of a pivot in the program; everywhere else, at the same speed).
 
     Returns:
         The `ThomasFactor`: m sequential pivots, each vectorised over the batch axes.

@@ -126,3 +126,24 @@ def test_sweep_cli(tmp_path):
         assert d[m].shape == (3,)
     assert d["tension_imbalance"][0] < d["tension_imbalance"][2] and png.stat().st_size > 0
     assert main(["sweep", "--xi", "0:1", "--out", str(tmp_path / "x.npz")]) == 2
+
+
+def test_compile_ahead_compiles_the_sweeps_program_once(paper_params, paper_profile, monkeypatch):
+    # The program depends on the layout, not the values: compiled ahead for some deviations,
+    # it runs a sweep of others without tracing (so without compiling) again.
+    from jaxhoist import batch
+
+    traces = []
+    real = batch.run_impl
+    monkeypatch.setattr(batch, "run_impl", lambda *a, **kw: traces.append(1) or real(*a, **kw))
+    cfg = CFG.replace(t_end=0.2, n_elements=2)  # a program of its own (no other test traces it)
+    devs = lambda xs: jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(jnp.asarray(xs))
+    ahead = jh.compile_ahead(paper_params, paper_profile, devs([0.0, 1e-3, 2e-3]), cfg)
+    assert ahead.result(timeout=900) is None and len(traces) == 1
+    assert jh.compile_ahead(paper_params, paper_profile, devs([1e-4, 2e-4, 3e-4]), cfg) is ahead
+    res = jh.sweep(paper_params, paper_profile, devs([5e-4, 0.0, 1e-3]), cfg)
+    assert len(traces) == 1
+    # Static bottom tension m_c g / k at t = 0 (plus the small eq. 6 offset), every design.
+    np.testing.assert_allclose(np.asarray(res.tension_bottom[:, 0, :]), paper_params.m_c * 9.81 / 2, rtol=2e-3)
+    with pytest.raises(ValueError, match="chunk_size"):  # validated now, as sweep validates
+        jh.compile_ahead(paper_params, paper_profile, devs([0.0, 1e-3]), cfg, chunk_size=0)

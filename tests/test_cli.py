@@ -240,6 +240,7 @@ def test_tolerance_takes_the_case_file(tmp_path, capsys, monkeypatch):
         return design.ToleranceAllocation(1e-3, 2e-3, 3.0, 0.09, limit, 0.095, 0.092, 1e-4, [(0, 3.0, 0.09)])
 
     monkeypatch.setattr(design, "basis_responses", fake_basis)
+    monkeypatch.setattr(design, "compile_verification", lambda *a: seen.setdefault("ahead", a))
     monkeypatch.setattr(design, "max_tolerable_xi", fake_xi)
     monkeypatch.setattr(design, "allocate_tolerances", fake_alloc)
     (tmp_path / "case.toml").write_text(CASE_TOML)
@@ -251,6 +252,7 @@ def test_tolerance_takes_the_case_file(tmp_path, capsys, monkeypatch):
     assert float(params.m_c) == 18000.0 and profile.to_dict()["kind"] == "emergency-stop"
     assert cfg.slack == "off" and cfg.n_elements == 3 and seen["alloc"]["profile"] is profile
     assert seen["alloc"]["samples"] == 20 and seen["alloc"]["verify"] == 2
+    assert seen["ahead"][1:] == (profile, cfg, 2)  # the verification compiles during the basis runs
     written = json.loads(out.read_text())
     assert written["case"]["profile"] == profile.to_dict() and written["allocation"]["t_xi"] == 1e-3
 

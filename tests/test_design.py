@@ -27,12 +27,12 @@ def test_max_tolerable_xi_agrees_with_sweep_and_bisection():
     assert np.all(np.diff(imb) > 0)
     j = int(np.argmax(imb > 0.10))
     lo, hi = grid[j - 1], grid[j]
-    for _ in range(7):  # bisection on the hard metric: bracket 1e-4 / 2^7 < 1e-6 (< 1 % of xi)
-        mid = 0.5 * (lo + hi)
-        if _hard_imbalance([mid])[0] <= 0.10:
-            lo = mid
-        else:
-            hi = mid
+    # Multisection on the hard metric, five points a round in the grid's compiled batch:
+    # bracket 1e-4 / 6^3 < 5e-7 (< 0.5 % of xi).
+    for _ in range(3):
+        inner = np.linspace(lo, hi, 7)[1:-1]
+        within = int(np.sum(_hard_imbalance(inner) <= 0.10))  # increasing in xi: the first ones
+        lo, hi = [lo, *inner][within], [*inner, hi][within]
     ref = 0.5 * (lo + hi)
     assert abs(res.xi - ref) <= 0.01 * ref, (res.xi, ref)
     # The same Newton on superposed basis responses (slack off: the model is linear in xi):
@@ -109,3 +109,30 @@ def test_allocation_on_the_confidence_bound_holds_on_fresh_drums():
     np.testing.assert_allclose(alloc.p95_bound, 0.10, rtol=1e-6)  # the bound is the active constraint
     assert alloc.p95 < alloc.p95_bound  # the sample P95 sits below its bound
     assert alloc.fresh_p95 <= 0.10  # and a fresh sample 16x larger stays within the limit
+
+
+def test_sample_p95_is_the_order_statistic_and_its_derivative():
+    # A synthetic basis (no simulation): the value is the quantile (or order statistic) of the
+    # drums' values, and its derivative - taken on the one or two drums it picks - is that of
+    # jnp.quantile over all drums, and agrees with central differences.
+    k, steps, S = 2, 120, 25
+    rng = np.random.default_rng(1)
+    T = 1e5 * (1.0 + 0.02 * rng.normal(size=(3 * k + 1, steps, k)))
+    basis = design.TensionHistory(jnp.broadcast_to(jnp.linspace(0.0, 12.0, steps), (3 * k + 1, steps)), jnp.asarray(T))
+    draws = design.uniform_draws(jax.random.PRNGKey(3), S, k)
+    x = jnp.array([2e-3, 5e-3])
+    p95 = jax.jit(design.sample_p95, static_argnames=("smooth", "q", "rank"))
+    for kw in ({}, {"q": 0.5}, {"rank": 24}, {"smooth": False}):
+        value, values = p95(basis, x[0], x[1], draws, **kw)
+        want = np.sort(values)[kw["rank"] - 1] if "rank" in kw else np.quantile(values, kw.get("q", 0.95))
+        np.testing.assert_allclose(float(value), want, rtol=1e-15)
+    f = lambda x, **kw: p95(basis, x[0], x[1], draws, **kw)[0]
+    over_all = lambda x: jnp.quantile(p95(basis, x[0], x[1], draws)[1], 0.95)
+    for kw in ({}, {"rank": 24}):
+        g = jax.jacfwd(lambda x, kw=kw: f(x, **kw))(x)
+        h = 1e-5 * x  # round-off of the differences ~1e-10 of the slope
+        fd = [(f(x + h[i] * e, **kw) - f(x - h[i] * e, **kw)) / (2 * h[i]) for i, e in enumerate(jnp.eye(2))]
+        np.testing.assert_allclose(np.asarray(g), np.asarray(fd), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(jax.jacfwd(f)(x)), np.asarray(jax.jacfwd(over_all)(x)), rtol=1e-12)
+    nan_draws = (draws[0].at[3, 0].set(jnp.nan), draws[1], draws[2])
+    assert np.isnan(float(p95(basis, x[0], x[1], nan_draws)[0]))

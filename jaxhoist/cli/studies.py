@@ -253,6 +253,8 @@ def cmd_tolerance(args: argparse.Namespace) -> None:
     )
     # One set of basis runs serves both answers: the round-drum tolerance is then an exact
     # superposition (slack off, no equaliser), not a Newton iteration of full descents.
+    # The verification sweep compiles on the other core while the basis runs.
+    design.compile_verification(params, profile, cfg, args.verify)
     basis = design.basis_responses(params, profile, cfg, progress=not args.quiet)
     linear = design.superposable(params, cfg)
     single = design.max_tolerable_xi(
