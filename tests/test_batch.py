@@ -62,7 +62,9 @@ def test_parameter_sweep_equals_single_runs(paper_params, paper_profile):
 def test_per_rope_fields_are_never_taken_as_a_batch(paper_params, paper_profile):
     # Two designs on a two-rope hoist: lobes (1, 2) per rope, unbatched, beside xi of shape
     # (2, 2). Rank decides (1-d deviation fields are per rope), never a length compared with k.
-    cfg = CFG.replace(t_end=3.0, record_every=10)
+    # (t_end = 2 s: the single runs are then the finite-difference runs of test_driver's gradient
+    # test, the same configuration and fields: one compiled program for both.)
+    cfg = CFG.replace(record_every=10)
     xi = jnp.array([[0.0, 5e-4], [0.0, 1e-3]])
     devs = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=xi)
     res = jh.sweep(paper_params, paper_profile, devs, cfg)

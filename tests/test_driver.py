@@ -74,14 +74,21 @@ def test_time_step_convergence_paper_case(paper_params, paper_profile):
     assert inst < 0.003 * 98.1e3, inst
 
 
-def test_gradient_wrt_xi_matches_finite_differences(paper_params, paper_profile):
-    cfg = jh.SolverConfig(t_end=2.0, record_every=10)
+# The two gradient tests differentiate the same program (one compile of the forward and the
+# reverse pass, which dominates their cost): one configuration and one deviation structure.
+GRAD_CFG = jh.SolverConfig(t_end=2.0, record_every=10)
 
+
+def _drum2_error(xi):
+    """Out-of-roundness 1e-3 with lobes (1, 2), radius error ``xi`` on drum 2 only."""
+    return jh.DriveDeviation(
+        kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=jnp.stack([jnp.zeros_like(xi), xi])
+    )
+
+
+def test_gradient_wrt_xi_matches_finite_differences(paper_params, paper_profile):
     def metric(xi):
-        dev = jh.DriveDeviation(
-            kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=jnp.stack([jnp.zeros_like(xi), xi])
-        )
-        res = jh.simulate(paper_params, paper_profile, dev, cfg)
+        res = jh.simulate(paper_params, paper_profile, _drum2_error(xi), GRAD_CFG)
         return jnp.mean(res.tension_bottom[:, 1] - res.tension_bottom[:, 0])
 
     xi0, h = 5e-4, 1e-6
@@ -125,18 +132,16 @@ def test_non_finite_run_raises_with_time(paper_params):
     # A finite run with one NaN sample: raise_if_diverged names that sample's time.
     from jaxhoist.result import raise_if_diverged
 
-    good = jh.simulate(paper_params, jh.ConstantLength(100.0, 0.1), jh.DriveDeviation(), cfg)
+    # (The drums of ``dev`` without the NaN: the same program as the first run.)
+    good = jh.simulate(paper_params, jh.ConstantLength(100.0, 0.1), jh.DriveDeviation.paper(xi=1e-3), cfg)
     broken = good._replace(tension_bottom=good.tension_bottom.at[5, 0].set(jnp.nan))
     with pytest.raises(FloatingPointError, match="t = 0.005"):
         raise_if_diverged(broken)
 
 
 def test_gradient_of_a_diverged_or_nan_run_is_nan(paper_params, paper_profile):
-    cfg = jh.SolverConfig(t_end=0.05, record_every=5)
-
     def metric(xi):
-        dev = jh.DriveDeviation(kappa_s=0.0, lobes=1.0, alpha=0.0, xi=jnp.stack([0.0 * xi, xi]))
-        return jnp.mean(jh.simulate(paper_params, paper_profile, dev, cfg).tension_bottom[:, 1])
+        return jnp.mean(jh.simulate(paper_params, paper_profile, _drum2_error(xi), GRAD_CFG).tension_bottom[:, 1])
 
     g = jax.grad(metric)
     assert np.isfinite(float(g(5e-4)))

@@ -11,10 +11,13 @@ from jaxhoist import metrics
 P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
 
 
-def _metric(cfg, xi=5e-4, kappa=1e-3, alpha=0.0, m_c=20e3, qa=1.746e8):
+def _run(cfg, xi=5e-4, kappa=1e-3, alpha=0.0, m_c=20e3, qa=1.746e8):
     dev = jh.DriveDeviation(kappa_s=kappa, lobes=jnp.array([1.0, 2.0]), alpha=alpha, xi=jnp.stack([0.0 * xi, xi]))
-    params = P.replace(m_c=m_c, Qa=qa)
-    return metrics.tension_imbalance(jh.simulate(params, PROFILE, dev, cfg), smooth=True, sharpness=1e3)
+    return jh.simulate(P.replace(m_c=m_c, Qa=qa), PROFILE, dev, cfg)
+
+
+def _metric(cfg, **kwargs):
+    return metrics.tension_imbalance(_run(cfg, **kwargs), smooth=True, sharpness=1e3)
 
 
 def test_grad_matches_central_differences_tight():
@@ -39,7 +42,8 @@ def test_grad_with_smooth_slack_through_slack_episode():
     cfg = jh.SolverConfig(t_end=15.0, record_every=10, slack="smooth", temperature=0.01)
     f = lambda x: _metric(cfg, xi=x)
     x0 = 1.5e-3
-    r = jh.simulate(P, PROFILE, jh.DriveDeviation.paper(xi=x0), cfg)
+    # The run that f differentiates (and its program, which the differences below reuse).
+    r = _run(cfg, xi=x0)
     assert np.asarray(r.slack).any()
     g = float(jax.grad(f)(x0))
     # The stiff contact makes the metric strongly curved in xi: central differences converge

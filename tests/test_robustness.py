@@ -107,7 +107,9 @@ def test_forced_divergence_is_detected_with_its_time(tmp_path):
 
     res = jax.jit(lambda x: jh.simulate(P, jh.TrapezoidalProfile(), jh.DriveDeviation.paper(xi=x), cfg))(1e-3)
     assert int(res.status) == 1 and 0 < float(res.first_bad_time) < 60.0
-    ok = jh.simulate(P, jh.TrapezoidalProfile(), jh.DriveDeviation.paper(xi=1e-3), jh.SolverConfig(t_end=1.0))
+    # A stable run (test_driver's jit/vmap test runs the same single run: one compiled program).
+    ok_cfg = jh.SolverConfig(t_end=1.0, record_every=50)
+    ok = jh.simulate(P, jh.TrapezoidalProfile(), jh.DriveDeviation.paper(xi=1e-3), ok_cfg)
     assert int(ok.status) == 0 and np.isnan(float(ok.first_bad_time))
     # The CLI exits 3 and writes nothing.
     case = tmp_path / "unstable.toml"
