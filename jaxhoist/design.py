@@ -244,6 +244,10 @@ def allocate_tolerances(
 
     ``basis``: the `basis_responses` of the same case when already computed (None: computed
     here).
+
+    The cost is flat along the constraint: a change of the gradient at round-off (1e-16)
+    moves the tolerances after 300 Adam steps by up to ~1e-3 relative and the cost by less
+    than 1e-6. Read the tolerances to three digits.
     """
     if not (isinstance(limit, (int, float)) and 0 < limit < 1):
         raise ValueError(f"limit = {limit!r} must be a fraction in (0, 1)")
@@ -258,11 +262,11 @@ def allocate_tolerances(
     params = HoistParams.paper() if params is None else params
     profile = TrapezoidalProfile() if profile is None else profile
     k = params.n_ropes
+    if basis is not None:
+        check_basis(basis, k)
     compile_verification(params, profile, config, verify)  # compiles while the basis runs, Adam steps
     if basis is None:
         basis = basis_responses(params, profile, config, progress=progress)
-    else:
-        check_basis(basis, k)
     # Every evaluation on the basis is one compiled call (op by op, the 80 or so evaluations
     # of the bisection and the history cost ~0.3 s each).
     p95_at = jax.jit(sample_p95, static_argnames=("settle", "smooth", "q", "rank", "stroke", "limit"))

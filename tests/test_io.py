@@ -294,7 +294,10 @@ SLOW_WRITER = """
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_during_write_removes_the_temporary_file(sig, tmp_path):
     before = signal.getsignal(sig)
-    p = child(SLOW_WRITER, tmp_path / "big.bin")
+    # The child starts with the signal's default disposition: a test run started in the
+    # background of a non-interactive shell inherits SIGINT ignored, and the writer rightly
+    # leaves an ignored signal ignored (jaxhoist.io), which is not what this test is about.
+    p = child(SLOW_WRITER, tmp_path / "big.bin", preexec_fn=lambda: signal.signal(sig, signal.SIG_DFL))
     deadline = time.monotonic() + 30
     while not any(n.endswith(".tmp") for n in names(tmp_path)):
         assert p.poll() is None and time.monotonic() < deadline, p.stderr.read() if p.poll() is not None else "slow"
