@@ -282,6 +282,12 @@ def test_mode_follows_umask(umask, mode, tmp_path):
 
 # --- signals during a write leave no temporary file ------------------------------------------------------------
 SLOW_WRITER = """
+    import signal
+    # The signals' default dispositions: a test run started in the background of a
+    # non-interactive shell hands its children SIGINT ignored, and the writer rightly leaves an
+    # ignored signal ignored (jaxhoist.io), which is not what this test is about.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     def write(fh):
         for _ in range(3000):
             fh.write(b"x" * 1024)
@@ -294,10 +300,7 @@ SLOW_WRITER = """
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_during_write_removes_the_temporary_file(sig, tmp_path):
     before = signal.getsignal(sig)
-    # The child starts with the signal's default disposition: a test run started in the
-    # background of a non-interactive shell inherits SIGINT ignored, and the writer rightly
-    # leaves an ignored signal ignored (jaxhoist.io), which is not what this test is about.
-    p = child(SLOW_WRITER, tmp_path / "big.bin", preexec_fn=lambda: signal.signal(sig, signal.SIG_DFL))
+    p = child(SLOW_WRITER, tmp_path / "big.bin")
     deadline = time.monotonic() + 30
     while not any(n.endswith(".tmp") for n in names(tmp_path)):
         assert p.poll() is None and time.monotonic() < deadline, p.stderr.read() if p.poll() is not None else "slow"
