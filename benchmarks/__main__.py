@@ -17,12 +17,17 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 
-import jaxhoist as jh
+# One CPU device per core, as the command line sets it up (jaxhoist.cli.app.use_cores): sweeps
+# that name no devices shard over them. Before any JAX operation (the imports below make arrays).
+jax.config.update("jax_num_cpu_devices", len(os.sched_getaffinity(0)))
 
-from .throughput import throughput, tolerance_cli
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxhoist as jh  # noqa: E402
+
+from .throughput import throughput, tolerance_cli  # noqa: E402
 
 HERE = Path(__file__).parent
 P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
@@ -255,7 +260,10 @@ cfg = jh.SolverConfig(t_end=t_end, record_every=10, slack="off")
 def f(x):
     dev = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=jnp.stack([0.0 * x, x]))
     return metrics.tension_imbalance(jh.simulate(P, prof, dev, cfg), smooth=True)
-fn = jax.jit(f) if mode == "forward" else jax.jit(jax.grad(f))
+# d/dx of one input: forward mode carries one tangent through the scan (no checkpoints, no
+# stored steps); reverse mode is the one for many inputs (checkpointed, 3 passes).
+derivative = {"forward": f, "jvp": jax.jacfwd(f), "gradient": jax.grad(f)}[mode]
+fn = jax.jit(derivative)
 rss = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 start = rss()
 compiled = fn.lower(1e-4).compile()
@@ -265,7 +273,7 @@ t = time.perf_counter(); jax.block_until_ready(compiled(1e-4)); run = time.perf_
 temp = compiled.memory_analysis().temp_size_in_bytes / 2**20
 out = {"run_s": run, "max_rss_MB": rss(), "compile_rss_MB": after_compile - start,
        "run_rss_MB": rss() - after_compile, "xla_temp_MB": temp}
-if mode == "gradient":  # the forward run timed in the same process, after: the ratio side by side
+if mode != "forward":  # the forward run timed in the same process, after: the ratio side by side
     fwd = jax.jit(f).lower(1e-4).compile()
     jax.block_until_ready(fwd(1e-4))
     pairs = []
@@ -280,14 +288,15 @@ print(json.dumps(out))
 
 def gradient(t_end):
     out = {}
-    for mode in ("forward", "gradient"):
+    for mode in ("forward", "jvp", "gradient"):
         proc = subprocess.run(
             [sys.executable, "-c", _GRAD_SCRIPT, mode, str(t_end)], capture_output=True, text=True, check=True
         )
         out[mode] = json.loads(proc.stdout.strip().splitlines()[-1])
-    forward_s, gradient_s = out["gradient"]["side_by_side_s"]
-    out["time_ratio"] = gradient_s / forward_s
-    out["extra_rss_MB"] = out["gradient"]["max_rss_MB"] - out["forward"]["max_rss_MB"]
+    for mode, key in (("gradient", ""), ("jvp", "jvp_")):  # reverse mode keeps the unprefixed keys
+        forward_s, derivative_s = out[mode]["side_by_side_s"]
+        out[key + "time_ratio"] = derivative_s / forward_s
+        out[key + "extra_rss_MB"] = out[mode]["max_rss_MB"] - out["forward"]["max_rss_MB"]
     out["t_end"] = "full descent (112 s)" if t_end is None else t_end
     return out
 
@@ -432,24 +441,40 @@ def _md_tolerance(res, c):
 
 
 def _md_gradient(res, g):
-    return [
-        f"## Gradient of the smooth imbalance ({g['t_end']}, checkpointed scan)",
+    """The derivative d(imbalance)/d(xi) of one input, in reverse mode (`jax.grad`, checkpointed) and,
+    where measured, forward mode (`jax.jacfwd`)."""
+    L = [f"## Derivative of the smooth imbalance with respect to xi ({g['t_end']})", ""]
+    modes = [("forward mode (`jax.jacfwd`, one tangent)", "jvp", "jvp_")] if "jvp" in g else []
+    modes += [("reverse mode (`jax.grad`, checkpointed scan)", "gradient", "")]
+    L += [
+        "Each in a fresh process; the time ratio to the forward run side by side in that process, the memory as max "
+        "RSS over the forward run's (compilation included).",
         "",
-        f"- time: **{g['time_ratio']:.2f}x** the forward run, side by side in one process "
-        f"({g['gradient']['side_by_side_s'][1]:.1f} s vs {g['gradient']['side_by_side_s'][0]:.1f} s)",
-        f"- peak memory (max RSS of a fresh process, compilation included): gradient {g['gradient']['max_rss_MB']:.0f} MB, "
-        f"forward {g['forward']['max_rss_MB']:.0f} MB: **+{g['extra_rss_MB']:.0f} MB**",
-    ] + (
-        [
-            f"- of which compilation (max RSS after compiling over before): gradient "
-            f"{g['gradient']['compile_rss_MB']:.0f} MB, forward {g['forward']['compile_rss_MB']:.0f} MB; running "
-            f"then adds {g['gradient']['run_rss_MB']:.0f} MB and {g['forward']['run_rss_MB']:.0f} MB; XLA's "
-            f"buffers of the run itself (`memory_analysis().temp_size_in_bytes`, checkpointed: O(sqrt(records))): "
-            f"{g['gradient']['xla_temp_MB']:.1f} MB and {g['forward']['xla_temp_MB']:.1f} MB",
+        "| mode | time / forward | peak RSS over forward | compilation RSS | the run adds | XLA buffers of the run |",
+        "|---|---|---|---|---|---|",
+    ]
+    fwd = g["forward"]
+    L += [
+        f"| forward run itself | 1 ({fwd['run_s']:.1f} s) | {fwd['max_rss_MB']:.0f} MB in all | "
+        f"{fwd.get('compile_rss_MB', float('nan')):.0f} MB | {fwd.get('run_rss_MB', float('nan')):.0f} MB | "
+        f"{fwd.get('xla_temp_MB', float('nan')):.1f} MB |"
+    ]
+    for label, mode, key in modes:
+        d = g[mode]
+        L += [
+            f"| {label} | **{g[key + 'time_ratio']:.2f}x** ({d['side_by_side_s'][1]:.1f} s vs "
+            f"{d['side_by_side_s'][0]:.1f} s) | **+{g[key + 'extra_rss_MB']:.0f} MB** | "
+            f"{d.get('compile_rss_MB', float('nan')):.0f} MB | {d.get('run_rss_MB', float('nan')):.0f} MB | "
+            f"{d.get('xla_temp_MB', float('nan')):.1f} MB |"
         ]
-        if "compile_rss_MB" in g["gradient"]
-        else []
-    )
+    L += [
+        "",
+        "For a derivative with respect to one or a few inputs (drum errors, one parameter) forward mode is the one to "
+        "use: one tangent rides along the scan, nothing is stored or recomputed. Reverse mode costs the same for any "
+        "number of inputs, and pays for it with checkpointed recomputation and a program about three times the "
+        "forward's to compile (most of its memory is compilation; its run holds O(sqrt(records))).",
+    ]
+    return L
 
 
 def _md_targets(res):
@@ -471,13 +496,15 @@ def _md_targets(res):
         L += [f"| batch of {rows[-1]['B']}: time per descent / single | <= 1/5 | {rows[-1]['ratio_to_B1']:.2f} |"]
     if _ok(res, "throughput"):
         t = res["throughput"]
-        rows = {(r["kind"], r["B"]): r for r in t["rows"]}
-        single = rows[("single", 1)]["us_per_design_step"]
+        rows = {(r["kind"], r["B"], r.get("cores", 1)): r for r in t["rows"]}
+        single = rows[("single", 1, 1)]["us_per_design_step"]
         for (kind, B), goal in ((("deviation sweep", 256), 1.0), (("parameter sweep", 64), 4.0), (("single", 1), 5.0)):
-            if (kind, B) in rows:
-                r = rows[(kind, B)]
+            for (kind_, B_, cores), r in rows.items():
+                if (kind_, B_) != (kind, B):
+                    continue
+                where = "" if kind == "single" else f", B = {B}, {cores} core{'s' if cores > 1 else ''}"
                 L += [
-                    f"| {kind}{'' if kind == 'single' else f', B = {B}'} | <= {goal:g} us per design-step | "
+                    f"| {kind}{where} | <= {goal:g} us per design-step | "
                     f"{r['us_per_design_step']:.2f} us ({r['numpy_over_this']:.0f}x NumPy, "
                     f"{single / r['us_per_design_step']:.1f}x single) |"
                 ]
@@ -490,8 +517,10 @@ def _md_targets(res):
         L += [f"| `jaxhoist tolerance --samples 64` end to end | <= 30 s | {res['tolerance']['wall_s']:.0f} s |"]
     if _ok(res, "gradient"):
         g = res["gradient"]
+        fwd = f"forward mode {g['jvp_time_ratio']:.1f}x, +{g['jvp_extra_rss_MB']:.0f} MB; " if "jvp" in g else ""
         L += [
-            f"| gradient | <= 3x forward, <= 256 MB over forward | {g['time_ratio']:.1f}x, +{g['extra_rss_MB']:.0f} MB |"
+            f"| derivative d(imbalance)/d(xi) | <= 3x forward, <= 256 MB over forward | {fwd}reverse mode "
+            f"{g['time_ratio']:.1f}x, +{g['extra_rss_MB']:.0f} MB |"
         ]
     return L
 

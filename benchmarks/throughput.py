@@ -159,9 +159,16 @@ def parameters(B: int) -> jh.HoistParams:
     return jax.vmap(lambda s: P.replace(m_c=P.m_c * s, Qa=P.Qa * s))(jnp.linspace(0.8, 1.2, B))
 
 
-def _row(kind, B, first, second, steps):
+def _row(kind, B, first, second, steps, cores=1):
     us = 1e6 * second / (B * steps)
-    return {"kind": kind, "B": B, "us_per_design_step": us, "design_steps_per_s": 1e6 / us, "compile_s": first - second}
+    return {
+        "kind": kind,
+        "B": B,
+        "cores": cores,
+        "us_per_design_step": us,
+        "design_steps_per_s": 1e6 / us,
+        "compile_s": first - second,
+    }
 
 
 def throughput(quick: bool) -> dict:
@@ -179,15 +186,16 @@ def throughput(quick: bool) -> dict:
     Model(5).run(t_end=t_end)
     out["numpy_us_per_step"] = 1e6 * (time.perf_counter() - t_np) / steps
 
+    # One device, and (where the process has one CPU device per core, as python -m benchmarks
+    # and the command line set up) every core: sweeps shard their designs over the devices.
+    one, cores = jax.devices()[:1], len(jax.devices())
     rows = [_row("single", 1, *_first_second(lambda: jh.simulate(P, PROFILE, dev1, cfg).tension_bottom), steps)]
-    for B in (1, 8, 64) if quick else (1, 8, 64, 256, 1024):
-        devs = deviations(B, *TIGHT)
-        run = lambda: jh.sweep(P, PROFILE, devs, cfg, chunk_size=B).tension_bottom  # noqa: B023 (called at once)
-        rows.append(_row("deviation sweep", B, *_first_second(run), steps))
-    for B in (8,) if quick else (8, 64):
-        params = parameters(B)
-        run = lambda: jh.sweep(params, PROFILE, dev1, cfg, chunk_size=B).tension_bottom  # noqa: B023
-        rows.append(_row("parameter sweep", B, *_first_second(run), steps))
+    cases = [("deviation sweep", B, P, deviations(B, *TIGHT)) for B in ((1, 8, 64) if quick else (1, 8, 64, 256, 1024))]
+    cases += [("parameter sweep", B, parameters(B), dev1) for B in ((8,) if quick else (8, 64))]
+    for kind, B, params, devs in cases:
+        for devices in (one, None) if cores > 1 and B >= 8 else (one,):
+            run = lambda: jh.sweep(params, PROFILE, devs, cfg, devices=devices, chunk_size=B).tension_bottom  # noqa: B023
+            rows.append(_row(kind, B, *_first_second(run), steps, cores=1 if devices else cores))
     for r in rows:
         r["numpy_over_this"] = out["numpy_us_per_step"] / r["us_per_design_step"]
         r["full_descents_per_min"] = 60.0 / (r["us_per_design_step"] * 1e-6 * 112_000)
@@ -217,8 +225,9 @@ def throughput(quick: bool) -> dict:
     sweeps = {}
     for name, lo_hi in (("tight", TIGHT), ("slack-heavy", SLACK_HEAVY)):
         devs = deviations(B, *lo_hi)
-        first, second = _first_second(lambda: jh.sweep(P, PROFILE, devs, full, chunk_size=B).tension_bottom)  # noqa: B023
-        res = jh.sweep(P, PROFILE, devs, full, chunk_size=B)
+        run = lambda: jh.sweep(P, PROFILE, devs, full, devices=one, chunk_size=B)  # noqa: B023 (called at once)
+        first, second = _first_second(lambda: run().tension_bottom)  # noqa: B023
+        res = run()
         sweeps[name] = {
             "us_per_design_step": 1e6 * second / (B * full_steps),
             "designs_with_slack": int(jnp.any(res.slack, axis=(1, 2)).sum()),
@@ -271,13 +280,18 @@ def markdown(t: dict) -> list[str]:
         f"NumPy peer in the same run: {t['numpy_us_per_step']:.0f} us/step. Sweeps run in one chunk "
         "(`chunk_size = B`).",
         "",
-        "| run | B | us per design-step | design-steps/s | full descents/min | NumPy peer / this | compile s |",
-        "|---|---|---|---|---|---|---|",
+        "Cores: 1 is one JAX CPU device; more is one device per core, the designs sharded over them "
+        "(`jaxhoist.sweep_devices`, each device running its own share with no communication), each such "
+        "row measured right after its one-device row.",
+        "",
+        "| run | B | cores | us per design-step | design-steps/s | full descents/min | NumPy peer / this | compile s |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in t["rows"]:
         L.append(
-            f"| {r['kind']} | {r['B']} | {r['us_per_design_step']:.2f} | {r['design_steps_per_s']:.3g} | "
-            f"{r['full_descents_per_min']:.1f} | {r['numpy_over_this']:.0f}x | {r['compile_s']:.1f} |"
+            f"| {r['kind']} | {r['B']} | {r.get('cores', 1)} | {r['us_per_design_step']:.2f} | "
+            f"{r['design_steps_per_s']:.3g} | {r['full_descents_per_min']:.1f} | {r['numpy_over_this']:.0f}x | "
+            f"{r['compile_s']:.1f} |"
         )
     L += [
         "",

@@ -17,7 +17,7 @@ import jax as _jax
 _jax.config.update("jax_enable_x64", True)
 
 from . import design, equaliser, metrics, stroke_design  # noqa: E402
-from .batch import compile_ahead, sweep  # noqa: E402
+from .batch import compile_ahead, sweep, sweep_devices  # noqa: E402
 from .deviation import DriveDeviation  # noqa: E402
 from .driver import simulate  # noqa: E402
 from .emergency import EmergencyStop  # noqa: E402
@@ -57,5 +57,6 @@ __all__ = [
     "simulate",
     "stroke_design",
     "sweep",
+    "sweep_devices",
     "track_modes",
 ]

@@ -132,10 +132,36 @@ def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, s
         axis_name=AXIS,
     )
     if devices:
+        # Each device runs its own designs, vmapped, with no communication: under shard_map the
+        # rare branches' "any design" (frames.any_design, a psum over the vmapped axis) is over
+        # the device's designs. Sharded by jit alone, that psum became an all-reduce across the
+        # devices at every step, which made 16 designs on 2 CPU devices 1.4x slower than on one.
         mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-        out = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-        return BatchProgram(jax.jit(fn, out_shardings=out))
+        P = jax.sharding.PartitionSpec
+        spec = lambda axes: jax.tree_util.tree_map(
+            lambda a: P() if a is None else P("batch"), axes, is_leaf=lambda x: x is None
+        )
+        fn = jax.shard_map(
+            fn, mesh=mesh, in_specs=(spec(p_axes), P(), spec(d_axes)), out_specs=P("batch"), check_vma=False
+        )
     return BatchProgram(jax.jit(fn))
+
+
+def sweep_devices(devices=None) -> tuple | None:
+    """The devices a sweep shards its batch over; None for one device, unsharded.
+
+    ``devices=None`` takes every device of the default backend (`jax.devices()`) of a
+    single-process run: several GPUs, or several CPU devices (one per core, e.g. the
+    ``jaxhoist`` command line's ``--cores``, or ``jax.config.update("jax_num_cpu_devices", N)``
+    before the first JAX operation). A run with one device, and a multi-process run, stays on
+    one device unless given ``devices`` explicitly. ``devices=jax.devices()[:1]`` forces one.
+    """
+    if devices is None:
+        devices = jax.devices() if jax.process_count() == 1 else ()
+    devices = tuple(devices)
+    if len(devices) == 1 and devices[0] == jax.devices()[0]:
+        return None  # the default device: the unsharded program
+    return devices or None
 
 
 class Plan(NamedTuple):
@@ -160,6 +186,7 @@ def plan(params, profile, deviations, config, devices, chunk_size) -> Plan:
     n_rec = n_records(profile, config)
     if not (isinstance(chunk_size, int) and not isinstance(chunk_size, bool) and chunk_size >= 1):
         raise ValueError(f"chunk_size = {chunk_size!r} must be an integer >= 1")
+    devices = sweep_devices(devices)
     n_dev = len(devices) if devices else 1
     chunk = min(chunk_size, B)
     chunk = int(math.ceil(chunk / n_dev) * n_dev)  # a multiple of the device count
@@ -167,7 +194,7 @@ def plan(params, profile, deviations, config, devices, chunk_size) -> Plan:
     p_leaves, p_tree = jax.tree_util.tree_flatten(p_axes, is_leaf=is_none)
     d_leaves, d_tree = jax.tree_util.tree_flatten(d_axes, is_leaf=is_none)
     layout = (p_tree, tuple(p_leaves), d_tree, tuple(d_leaves))
-    program = compiled_batch(config, n_rec, *layout, tuple(devices) if devices else None, split_needed(profile, config))
+    program = compiled_batch(config, n_rec, *layout, devices, split_needed(profile, config))
     if devices:
         mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
         batched = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
@@ -205,9 +232,9 @@ def compile_ahead(
     Only the layout matters (which leaves are batched, B, the shapes, ``config``, the
     profile's kind), not the values: a later `sweep` of inputs laid out the same way runs
     without compiling, and one that starts while this compilation is in flight waits for it.
-    Use it to compile while something else runs (``jaxhoist tolerance`` compiles its
-    verification sweep during the basis runs). The inputs are validated now, as `sweep`
-    validates them (ValueError).
+    Use it to compile while something else runs (e.g. the next study's sweep while this
+    one's results are analysed). The inputs are validated now, as `sweep` validates them
+    (ValueError).
 
     Returns:
         A `concurrent.futures.Future` that completes (result None) when the program is
@@ -256,8 +283,11 @@ def sweep(
         deviations: Drive deviations, possibly with batched ``(B, k)`` fields.
         config: Static solver choices.
         devices: JAX devices over which each chunk's batch axis is sharded (a Mesh and
-            NamedSharding); the same code runs multi-host after ``jax.distributed.initialize()``
-            with ``devices=jax.devices()``.
+            NamedSharding). Default: every device of a single-process run (`sweep_devices`:
+            several GPUs, or one CPU device per core where the CPU devices were set up, as
+            the command line does; on 2 cores a deviation sweep runs 2.1x faster, a parameter
+            sweep 1.6x). ``jax.devices()[:1]`` forces one. The same code runs multi-host
+            after ``jax.distributed.initialize()`` with ``devices=jax.devices()``.
         chunk_size: Designs per compiled call (rounded up to a multiple of the device count).
         progress: Print a progress line to stderr.
 

@@ -11,8 +11,6 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 
-from .motion import TrapezoidalProfile
-
 _UNITS = {
     "rho": "kg/m",
     "J": "kg m^2/m",
@@ -111,7 +109,9 @@ EXAMPLE_PROFILES: dict[str, dict] = {
         "t_trip": 40.0,
         "deceleration": 5.0,
         "delay": 0.3,
-        "base": TrapezoidalProfile().to_dict(),
+        # The default TrapezoidalProfile().to_dict(), written out: importing the command line
+        # runs no JAX operation, so that it can still choose the CPU device count (--cores).
+        "base": {"kind": "trapezoidal", "l0": 30.0, "l_max": 1566.0, "v_max": 16.0, "a_max": 1.0, "direction": "lower"},
     },
     "constant": {"kind": "constant", "length": 500.0, "duration": 10.0},
 }

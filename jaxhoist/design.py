@@ -25,7 +25,7 @@ import optax
 
 from . import equaliser as eqm
 from . import metrics
-from .batch import compile_ahead, sweep
+from .batch import sweep
 from .deviation import DriveDeviation
 from .driver import simulate
 from .motion import TrapezoidalProfile
@@ -195,13 +195,14 @@ class ToleranceAllocation(NamedTuple):
     bound_rank: int | None = None
 
 
-def compile_verification(params: HoistParams, profile, config: SolverConfig, verify: int):
-    """Start compiling the full-model sweep of ``verify`` drums that `allocate_tolerances`
-    verifies with, in the background (`jaxhoist.compile_ahead`); None when ``verify`` is 0."""
-    if not verify:
-        return None
-    zero = jnp.zeros((verify, params.n_ropes))
-    return compile_ahead(params, profile, drum_deviations(0.0, 0.0, (zero, zero, zero)), config.replace(slack="hard"))
+#: Drums per compiled call of the verification sweep (`allocate_tolerances`).
+VERIFY_CHUNK = 32
+
+
+def verification_chunk(verify: int) -> int | None:
+    """Designs per compiled call of the verification of ``verify`` drums (None when there is none):
+    the ``chunk`` for `basis_responses` that makes the basis and the verification one program."""
+    return min(verify, VERIFY_CHUNK) if verify else None
 
 
 def allocate_tolerances(
@@ -264,9 +265,8 @@ def allocate_tolerances(
     k = params.n_ropes
     if basis is not None:
         check_basis(basis, k)
-    compile_verification(params, profile, config, verify)  # compiles while the basis runs, Adam steps
-    if basis is None:
-        basis = basis_responses(params, profile, config, progress=progress)
+    if basis is None:  # in the verification's program (compiled once for both)
+        basis = basis_responses(params, profile, config, progress=progress, chunk=verification_chunk(verify))
     # Every evaluation on the basis is one compiled call (op by op, the 80 or so evaluations
     # of the bisection and the history cost ~0.3 s each).
     p95_at = jax.jit(sample_p95, static_argnames=("settle", "smooth", "q", "rank", "stroke", "limit"))
@@ -278,8 +278,10 @@ def allocate_tolerances(
         return p95_at(basis, jnp.exp(log_t[0]), jnp.exp(log_t[1]), draws, settle, rank=rank, **within)[0]
 
     # Start from tolerances that put each alone at half the limit (linear scaling).
-    g_xi = float(p95_at(basis, 1e-4, 1e-12, draws, settle, rank=rank, **within)[0]) / 1e-4
-    g_ka = float(p95_at(basis, 1e-12, 1e-4, draws, settle, rank=rank, **within)[0]) / 1e-4
+    # (float64 arrays, as p95 passes them: the same compiled program, not a weakly typed twin)
+    small, tiny = jnp.float64(1e-4), jnp.float64(1e-12)
+    g_xi = float(p95_at(basis, small, tiny, draws, settle, rank=rank, **within)[0]) / 1e-4
+    g_ka = float(p95_at(basis, tiny, small, draws, settle, rank=rank, **within)[0]) / 1e-4
     log_t = jnp.log(jnp.array([0.5 * limit / g_xi, 0.5 * limit / g_ka]))
     cost = lambda lt: c_xi / jnp.exp(lt[0]) + c_kappa / jnp.exp(lt[1])
     cost0 = float(cost(log_t))
@@ -325,8 +327,10 @@ def allocate_tolerances(
     if verify:
         vd = uniform_draws(jax.random.PRNGKey(seed + 1), verify, k)
         devs = drum_deviations(t_xi, t_kappa, vd)
-        res = sweep(params, profile, devs, config.replace(slack="hard"), progress=progress)
-        imb_sim = np.asarray(metrics.tension_imbalance(res, settle=settle))
+        res = sweep(params, profile, devs, config.replace(slack="hard"), chunk_size=VERIFY_CHUNK, progress=progress)
+        # One compiled call (op by op it compiles a dozen small programs, ~0.6 s).
+        simulated = TensionHistory(res.t, res.tension_bottom)
+        imb_sim = np.asarray(jax.jit(metrics.tension_imbalance)(simulated, settle=settle))
         if within:  # the full model's stops cap |y| at the stroke: a drum that reaches one scores limit
             imb_sim = np.maximum(imb_sim, limit * np.asarray(eqm.peak_stroke(res)) / within["stroke"])
         imb_sup = np.asarray(p95_at(basis, t_xi, t_kappa, vd, settle, smooth=False, **within)[1])

@@ -28,26 +28,70 @@ from .solver import SolverConfig
 DESIGN_CONFIG = SolverConfig(n_elements=5, dt=1e-3, record_every=10, slack="off")
 
 
-def basis_deviations(k: int) -> DriveDeviation:
-    """The 3k + 1 unit deviations: none, xi_i = 1, kappa_i = 1 at alpha = 0, at alpha = pi/2."""
+#: Size of the basis runs' deviations [-] (xi_i, kappa_i): far below any slack onset (the
+#: paper's ropes slacken from xi ~ 1e-3), while T_i - T_0 keeps ~10 significant digits.
+BASIS_SCALE = 1e-5
+
+#: The `jaxhoist.Result` fields that are linear in the deviation while the ropes stay tight (the
+#: ones `basis_responses` scales to unit deviations; the others are the no-deviation run's).
+LINEAR_FIELDS = (
+    "tension_bottom",
+    "tension_top",
+    "torque_top",
+    "torque_bottom",
+    "conveyance_disp",
+    "conveyance_acc",
+    "deviation",
+    "equaliser_stroke",
+)
+
+
+def basis_deviations(k: int, scale: float = 1.0, designs: int | None = None) -> DriveDeviation:
+    """The 3k + 1 basis deviations of size ``scale``: none, xi_i, kappa_i at alpha = 0, kappa_i at
+    alpha = pi/2; ``designs`` > 3k + 1 pads them with copies of the first (no deviation)."""
     lobes = jnp.arange(1, k + 1, dtype=jnp.float64)
-    eye = jnp.eye(k)
+    eye = scale * jnp.eye(k)
     zero = jnp.zeros((k,))
     rows = [(zero, zero, zero)]
     rows += [(zero, zero, eye[i]) for i in range(k)]
     rows += [(eye[i], zero, zero) for i in range(k)]
     rows += [(eye[i], jnp.full((k,), jnp.pi / 2), zero) for i in range(k)]
+    rows += rows[:1] * max(0, (designs or 0) - len(rows))
     kap, alp, xi = (jnp.stack(c) for c in zip(*rows))
     return DriveDeviation(kappa_s=kap, lobes=jnp.broadcast_to(lobes, kap.shape), alpha=alp, xi=xi)
 
 
-def basis_responses(params=None, profile=None, config: SolverConfig = DESIGN_CONFIG, progress=False):
-    """Simulate the 3k + 1 basis responses (slack "off", an equaliser's stops out of reach:
-    exactly linear). Returns the Result."""
+def basis_responses(
+    params=None, profile=None, config: SolverConfig = DESIGN_CONFIG, progress=False, chunk: int | None = None
+):
+    """The 3k + 1 responses to unit basis deviations (`basis_deviations`), stacked ``(3k + 1, ...)``.
+
+    The runs take deviations of `BASIS_SCALE` under the full model (slack "hard", an
+    equaliser's stops out of reach) and are scaled to unit size: R_0 + (R_i - R_0) / BASIS_SCALE
+    for the `LINEAR_FIELDS` (exact while every rope stays tight: the model is linear in the
+    deviation then). It is the program that `allocate_tolerances` verifies with, so one
+    compilation serves both. ``chunk``: run the basis in chunks of that many designs (the
+    verification's, `verification_chunk`; padded with no-deviation runs), so that the
+    programs are the same one. Should a basis run go slack (a hoist without margin for
+    1e-5 of radius error), the basis is rerun without slack (slack "off"), at unit size.
+
+    Returns:
+        A `jaxhoist.Result` with a leading axis of 3k + 1 on every field.
+    """
     params = HoistParams.paper() if params is None else params
     profile = TrapezoidalProfile() if profile is None else profile
-    devs = basis_deviations(params.n_ropes)
-    return sweep(eqm.unlimited(params), profile, devs, config.replace(slack="off"), progress=progress)
+    k, free = params.n_ropes, eqm.unlimited(params)
+    n = 3 * k + 1
+    devs = basis_deviations(k, BASIS_SCALE, designs=chunk)
+    res = sweep(free, profile, devs, config.replace(slack="hard"), chunk_size=chunk or n, progress=progress)
+    res = jax.tree_util.tree_map(lambda x: x[:n], res)
+    if bool(jnp.any(res.slack)) or bool(jnp.any(res.status)):
+        return sweep(free, profile, basis_deviations(k), config.replace(slack="off"), progress=progress)
+
+    def unit(x):
+        return x[:1] + (x - x[:1]) / BASIS_SCALE
+
+    return res._replace(**{f: unit(getattr(res, f)) for f in LINEAR_FIELDS if getattr(res, f) is not None})
 
 
 def superpose(basis, xi, kappa, alpha, field: str = "tension_bottom"):
@@ -80,6 +124,7 @@ class TensionHistory(NamedTuple):
     tension_bottom: jnp.ndarray
 
 
+@functools.partial(jax.jit, static_argnums=(1, 2))  # one compiled call (op by op: ~0.4 s of compiles)
 def uniform_draws(key, samples: int, k: int):
     """Reparameterised drum draws ``(u, v, alpha)``, each ``(samples, k)``: u ~ U(-1, 1) scales the
     radius tolerance, v ~ U(0, 1) the roundness tolerance, alpha ~ U(0, 2 pi) the phase."""

@@ -105,17 +105,21 @@ def test_sharded_sweep_matches_unsharded_on_4_cpu_devices():
         devs = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(xs)
         cfg = jh.SolverConfig(t_end=1.0, record_every=50)
         P, prof = jh.HoistParams.paper(), jh.TrapezoidalProfile()
-        a = jh.sweep(P, prof, devs, cfg, devices=jax.devices())
-        b = jh.sweep(P, prof, devs, cfg)
-        print(json.dumps({"diff": float(np.abs(np.asarray(a.tension_bottom) - np.asarray(b.tension_bottom)).max()),
-                          "shape": list(a.tension_bottom.shape)}))
+        assert jh.sweep_devices() == tuple(jax.devices()) and jh.sweep_devices(jax.devices()[:1]) is None
+        a = jh.sweep(P, prof, devs, cfg)  # the default: sharded over every device
+        b = jh.sweep(P, prof, devs, cfg, devices=jax.devices()[:1])
+        c = jh.sweep(P, prof, devs, cfg, devices=jax.devices()[2:])
+        T = np.asarray(b.tension_bottom)
+        diff = lambda r: float(np.abs(np.asarray(r.tension_bottom) - T).max() / np.abs(T).max())
+        print(json.dumps({"diff": max(diff(a), diff(c)), "shape": list(a.tension_bottom.shape)}))
     """)
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     rep = json.loads(out.stdout.strip().splitlines()[-1])
     assert rep["shape"] == [6, 21, 2]
-    assert rep["diff"] <= 1e-9  # N: identical up to round-off
+    # Identical up to round-off (each device vectorises its own share: measured 5e-14 relative).
+    assert rep["diff"] <= 1e-12
 
 
 def test_sweep_cli(tmp_path):

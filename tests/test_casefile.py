@@ -72,6 +72,8 @@ def test_paper_template_and_its_commented_alternatives(tmp_path, capsys, monkeyp
         assert type(profile) is profile_kinds()[kind], label
         assert cfg == jh.SolverConfig(record_every=10)
     assert casefile.load("cases/tabulated-csv.toml")["profile"]["csv"] == "cases/trip.csv"
+    # Written out (importing the command line runs no JAX operation): the default profile.
+    assert casefile.EXAMPLE_PROFILES["emergency-stop"]["base"] == jh.TrapezoidalProfile().to_dict()
 
 
 @pytest.mark.parametrize("label", list(PROFILES))

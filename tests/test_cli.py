@@ -1,6 +1,7 @@
 """The jaxhoist command line: documented files, one-line errors with exit code 2."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -50,6 +51,8 @@ def test_frequencies_file(tmp_path):
         (["simulate"], "--out"),
         (["frequencies", "--lengths", "30,-5", "--out", "f.npz"], "lengths"),
         (["bogus"], "bogus"),
+        (["sweep", "--xi", "0:0.001:3", "--cores", "0", "--out", "x.npz"], "--cores"),
+        (["tolerance", "--cores", "100000", "--out", "x.npz"], "--cores"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(argv, word, tmp_path, monkeypatch):
@@ -59,6 +62,24 @@ def test_bad_arguments_exit_2_with_one_line(argv, word, tmp_path, monkeypatch):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and word in lines[0], proc.stderr
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_sweeping_commands_take_one_cpu_device_per_core():
+    # Importing the command line runs no JAX operation, so it can still set the CPU device
+    # count: every usable core by default, the environment's own choice kept.
+    code = (
+        "import jax; from jaxhoist.cli.app import use_cores, usable_cores; use_cores(None); "
+        "import jaxhoist as jh; print(len(jax.devices()), usable_cores(), len(jh.sweep_devices() or [0]))"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_NUM_CPU_DEVICES")}
+    env["JAX_PLATFORMS"] = "cpu"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    devices, cores, sharded = map(int, out.stdout.split())
+    assert devices == cores == sharded
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=dict(env, JAX_NUM_CPU_DEVICES="1"), check=True
+    )
+    assert out.stdout.split()[0] == "1"
 
 
 @pytest.mark.slow
@@ -227,8 +248,8 @@ def test_tolerance_takes_the_case_file(tmp_path, capsys, monkeypatch):
 
     seen = {}
 
-    def fake_basis(params, profile, config, progress=False):
-        seen["basis"] = object()
+    def fake_basis(params, profile, config, progress=False, chunk=None):
+        seen["basis"], seen["chunk"] = object(), chunk
         return seen["basis"]
 
     def fake_xi(limit, kappa_s, params, profile, config, basis=None):
@@ -240,7 +261,6 @@ def test_tolerance_takes_the_case_file(tmp_path, capsys, monkeypatch):
         return design.ToleranceAllocation(1e-3, 2e-3, 3.0, 0.09, limit, 0.095, 0.092, 1e-4, [(0, 3.0, 0.09)])
 
     monkeypatch.setattr(design, "basis_responses", fake_basis)
-    monkeypatch.setattr(design, "compile_verification", lambda *a: seen.setdefault("ahead", a))
     monkeypatch.setattr(design, "max_tolerable_xi", fake_xi)
     monkeypatch.setattr(design, "allocate_tolerances", fake_alloc)
     (tmp_path / "case.toml").write_text(CASE_TOML)
@@ -252,7 +272,7 @@ def test_tolerance_takes_the_case_file(tmp_path, capsys, monkeypatch):
     assert float(params.m_c) == 18000.0 and profile.to_dict()["kind"] == "emergency-stop"
     assert cfg.slack == "off" and cfg.n_elements == 3 and seen["alloc"]["profile"] is profile
     assert seen["alloc"]["samples"] == 20 and seen["alloc"]["verify"] == 2
-    assert seen["ahead"][1:] == (profile, cfg, 2)  # the verification compiles during the basis runs
+    assert seen["chunk"] == 2  # the basis runs in the program of the verification's 2 drums
     written = json.loads(out.read_text())
     assert written["case"]["profile"] == profile.to_dict() and written["allocation"]["t_xi"] == 1e-3
 

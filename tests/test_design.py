@@ -73,6 +73,9 @@ def test_superposition_is_exact_and_allocation_feasible():
     assert alloc.t_xi > 0 and alloc.t_kappa > 0
     np.testing.assert_allclose(alloc.p95, 0.10, rtol=1e-6)  # active constraint at the optimum
     assert alloc.verify_max_abs_error < 1e-9  # superposed = re-simulated (tight ropes)
+    # The optimisation's history: (step, cost, P95) every 25 steps and at the last.
+    assert [h[0] for h in alloc.history] == [0, 25, 50, 75, 99]
+    assert all(isinstance(c, float) and isinstance(v, float) for _, c, v in alloc.history)
     # A fresh sample 16x larger: its P95 is within sampling error of the design value (the
     # standard error of a P95 from 32 draws is ~15 % of the spread of the imbalance).
     assert abs(alloc.fresh_p95 - alloc.p95) < 0.03

@@ -1,4 +1,5 @@
-"""Reverse-mode gradients through the checkpointed scan against central finite differences."""
+"""Reverse-mode gradients through the checkpointed scan against central finite differences (and
+forward mode against reverse mode over a full descent)."""
 
 import jax
 import jax.numpy as jnp
@@ -61,3 +62,7 @@ def test_grad_full_descent():
     g = float(jax.grad(f)(x0))
     fd = (float(f(x0 + h)) - float(f(x0 - h))) / (2 * h)
     assert abs(g - fd) <= 1e-5 * abs(fd), (g, fd)
+    # Forward mode (the one the docs recommend for one input) is the same derivative of the
+    # same arithmetic: it agrees with reverse mode to round-off, not to the differences' 1e-5.
+    g_fwd = float(jax.jacfwd(f)(x0))
+    assert abs(g_fwd - g) <= 1e-10 * abs(g), (g_fwd, g)

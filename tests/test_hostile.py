@@ -320,7 +320,6 @@ def folder(tmp_path, monkeypatch):
         (design, "max_tolerable_xi"),
         (design, "allocate_tolerances"),
         (design, "basis_responses"),
-        (design, "compile_verification"),
     ):
         monkeypatch.setattr(module, name, reached)
     make_folder(tmp_path)

@@ -7,8 +7,11 @@ the output is written with ``status = 1`` for the diverged designs).
 
 from __future__ import annotations
 
+import os
 import sys
+import warnings
 
+from .. import limits
 from .parser import DivergedDesigns, UsageError, build_parser
 from .reporting import cmd_report
 from .single import cmd_config, cmd_frequencies, cmd_simulate
@@ -40,6 +43,36 @@ def _resource_exhausted(exc: BaseException) -> bool:
     return type(exc).__name__ in ("XlaRuntimeError", "JaxRuntimeError") and "RESOURCE_EXHAUSTED" in str(exc)
 
 
+def usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask; the CPU count elsewhere)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def use_cores(cores: int | None) -> None:
+    """Give JAX one CPU device per core, so that sweeps shard over them (`jaxhoist.sweep_devices`).
+
+    ``cores=None``: every usable core, unless the environment already chose a CPU device count
+    (``JAX_NUM_CPU_DEVICES``, or ``--xla_force_host_platform_device_count`` in ``XLA_FLAGS``).
+    It takes effect only before the process's first JAX operation (``main`` called from a
+    program that already ran JAX keeps that program's devices; an explicit ``--cores`` then
+    warns). The command line is an application and may choose; the library never sets it.
+    """
+    import jax
+
+    explicit = cores is not None
+    if explicit:
+        cores = limits.check_count("--cores", cores, usable_cores(), "CPU cores (those this process may use)")
+    elif jax.config.values.get("jax_num_cpu_devices", -1) != -1 or "device_count" in os.environ.get("XLA_FLAGS", ""):
+        return
+    else:
+        cores = usable_cores()
+    try:
+        jax.config.update("jax_num_cpu_devices", cores)
+    except RuntimeError:  # JAX already ran in this process: its devices are fixed
+        if explicit:
+            warnings.warn(f"--cores {cores} has no effect: JAX already ran in this process", stacklevel=2)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``).
 
@@ -52,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        if hasattr(args, "cores"):  # the commands that sweep
+            use_cores(args.cores)
         COMMANDS[args.command](args)
     except UsageError as exc:
         print(f"jaxhoist: error: {one_line(exc)}", file=sys.stderr)

@@ -149,6 +149,17 @@ def add_output_options(s: argparse.ArgumentParser, what: str, required: bool = T
     s.add_argument("--quiet", action="store_true", help="no progress line")
 
 
+def add_cores_option(s: argparse.ArgumentParser) -> None:
+    """``--cores``: the CPU devices (one per core) that the command's sweeps shard over."""
+    s.add_argument(
+        "--cores",
+        type=int,
+        default=None,
+        help="CPU cores the sweeps run on, one JAX CPU device each (default: every core this process may use; "
+        "ignored on a GPU)",
+    )
+
+
 def add_equaliser_options(s: argparse.ArgumentParser) -> None:
     """``--equaliser-stroke``, ``--equaliser-damping``, ``--equaliser-area`` (a tension equaliser)."""
     g = s.add_argument_group("tension equaliser (default: none, rigid attachments; or the case file's [equaliser])")
@@ -263,6 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--t-end", type=float, default=None, help="simulated time [s], > 5 s (default: the whole profile)")
     w.add_argument("--slack", choices=("hard", "smooth", "off"), default=None, help="slack model (default hard)")
     w.add_argument("--chunk-size", type=int, default=32, help="designs per compiled batch (default 32)")
+    add_cores_option(w)
     add_profile_options(w)
     add_equaliser_options(w)
     add_output_options(w, "output .npz file (metrics and the status of each design)", plot=True)
@@ -276,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     tl.add_argument("--c-kappa", type=float, default=1.0, help="cost weight of the roundness tolerance (default 1)")
     tl.add_argument("--t-end", type=float, default=None, help="simulated time [s], > 5 s (default: the whole profile)")
     tl.add_argument("--dt", type=float, default=None, help="time step [s] (default 1e-3)")
+    add_cores_option(tl)
     add_profile_options(tl)
     add_equaliser_options(tl)
     add_output_options(tl, "output .json file", plot=True)

@@ -252,10 +252,10 @@ def cmd_tolerance(args: argparse.Namespace) -> None:
         f"--samples {args.samples} (superposed 16 x over {int(samples):,} recorded samples)",
     )
     # One set of basis runs serves both answers: the round-drum tolerance is then an exact
-    # superposition (slack off, no equaliser), not a Newton iteration of full descents.
-    # The verification sweep compiles on the other core while the basis runs.
-    design.compile_verification(params, profile, cfg, args.verify)
-    basis = design.basis_responses(params, profile, cfg, progress=not args.quiet)
+    # superposition (slack off, no equaliser), not a Newton iteration of full descents. The
+    # basis runs in the verification's program: one compilation for both.
+    chunk = design.verification_chunk(args.verify)
+    basis = design.basis_responses(params, profile, cfg, progress=not args.quiet, chunk=chunk)
     linear = design.superposable(params, cfg)
     single = design.max_tolerable_xi(
         args.limit, kappa_s=0.0, params=params, profile=profile, config=cfg, basis=basis if linear else None
