@@ -379,6 +379,6 @@ def tolerance_markdown(c: dict) -> list[str]:
         "## The tolerance command",
         "",
         f"`{c['command']}` end to end (verification included): **{c['wall_s']:.0f} s** (exit {c['returncode']}); "
-        f"its basis and verification sweeps took {sweeps} (compilation included; the verification compiles "
-        "in the background during the basis runs, `jaxhoist.compile_ahead`).",
+        f"its basis and verification sweeps took {sweeps} (one compiled program for both, compiled during "
+        "the basis sweep; the sweeps on every core, `--cores`).",
     ]

@@ -135,7 +135,7 @@ def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, s
         # Each device runs its own designs, vmapped, with no communication: under shard_map the
         # rare branches' "any design" (frames.any_design, a psum over the vmapped axis) is over
         # the device's designs. Sharded by jit alone, that psum became an all-reduce across the
-        # devices at every step, which made 16 designs on 2 CPU devices 1.4x slower than on one.
+        # devices at every step, which made 16 designs on 2 CPU devices 1.7x slower than on one.
         mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
         P = jax.sharding.PartitionSpec
         spec = lambda axes: jax.tree_util.tree_map(
@@ -285,9 +285,9 @@ def sweep(
         devices: JAX devices over which each chunk's batch axis is sharded (a Mesh and
             NamedSharding). Default: every device of a single-process run (`sweep_devices`:
             several GPUs, or one CPU device per core where the CPU devices were set up, as
-            the command line does; on 2 cores a deviation sweep runs 2.1x faster, a parameter
-            sweep 1.6x). ``jax.devices()[:1]`` forces one. The same code runs multi-host
-            after ``jax.distributed.initialize()`` with ``devices=jax.devices()``.
+            the command line does; on 2 cores a 256-design deviation sweep ran 1.8-2.2x faster, a
+            64-design parameter sweep 1.6-1.9x). ``jax.devices()[:1]`` forces one. The same code
+            runs multi-host after ``jax.distributed.initialize()`` with ``devices=jax.devices()``.
         chunk_size: Designs per compiled call (rounded up to a multiple of the device count).
         progress: Print a progress line to stderr.
 

@@ -53,6 +53,24 @@ def test_infeasible_limit_is_reported():
     assert res.imbalance_at_zero > 0.005
 
 
+def test_scaled_basis_equals_the_unit_basis_and_falls_back_when_slack(monkeypatch):
+    # The basis of 1e-5 deviations under the full model, scaled to unit size, against unit
+    # deviations with the ropes held tight (slack "off", exactly linear): the same responses.
+    from jaxhoist import superposition
+
+    unit = jh.sweep(P, PROFILE, superposition.basis_deviations(2), CFG.replace(slack="off"))
+    scaled = design.basis_responses(P, PROFILE, CFG)
+    T, S = np.asarray(unit.tension_bottom), np.asarray(scaled.tension_bottom)
+    assert S.shape == T.shape == (7, T.shape[1], 2)
+    dT, dS = T[1:] - T[:1], S[1:] - S[:1]
+    assert np.abs(dS - dT).max() <= 1e-9 * np.abs(dT).max()  # measured 1.4e-11 (round-off / 1e-5)
+    np.testing.assert_allclose(S[0], T[0], rtol=1e-12)  # measured 4e-14 ("hard" and "off" when tight)
+    # Deviations large enough to slacken a rope: the basis falls back to the runs held tight.
+    monkeypatch.setattr(superposition, "BASIS_SCALE", 0.05)
+    fallback = design.basis_responses(P, PROFILE, CFG)
+    np.testing.assert_array_equal(np.asarray(fallback.tension_bottom), T)
+
+
 def test_superpose_is_the_linear_combination_of_the_basis():
     # An independent statement of the superposition formula (einsum over the 3k unit responses).
     k, steps, S = 3, 17, 5
