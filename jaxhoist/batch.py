@@ -164,6 +164,13 @@ def sweep_devices(devices=None) -> tuple | None:
     return devices or None
 
 
+#: Designs per device in one compiled call of a sweep by default (measured, 2 s runs of a
+#: deviation sweep of 256 designs on 2 CPU cores: chunks of 32 per device 1.20 us per
+#: design-step, of 16 per device 2.44 us, no faster than one core; 1 device: 32 per call
+#: 2.5 us, 64 2.0 us, 128 1.7 us, noisy).
+CHUNK_PER_DEVICE = 32
+
+
 class Plan(NamedTuple):
     """How `sweep` runs a batch: the program of one chunk, the chunk size, the batch layout
     (`batch_axes`) and how a chunk's inputs are placed on the devices."""
@@ -182,12 +189,13 @@ def plan(params, profile, deviations, config, devices, chunk_size) -> Plan:
     params_module.check_values(params)
     deviation_module.check_values(deviations)
     check_inputs(take(params, p_axes, 0), profile, take(deviations, d_axes, 0), config)
-    limits.check_run(take(params, p_axes, 0), profile, config, designs=B, chunk=chunk_size)
-    n_rec = n_records(profile, config)
-    if not (isinstance(chunk_size, int) and not isinstance(chunk_size, bool) and chunk_size >= 1):
-        raise ValueError(f"chunk_size = {chunk_size!r} must be an integer >= 1")
     devices = sweep_devices(devices)
     n_dev = len(devices) if devices else 1
+    chunk_size = CHUNK_PER_DEVICE * n_dev if chunk_size is None else chunk_size
+    if not (isinstance(chunk_size, int) and not isinstance(chunk_size, bool) and chunk_size >= 1):
+        raise ValueError(f"chunk_size = {chunk_size!r} must be an integer >= 1")
+    limits.check_run(take(params, p_axes, 0), profile, config, designs=B, chunk=chunk_size)
+    n_rec = n_records(profile, config)
     chunk = min(chunk_size, B)
     chunk = int(math.ceil(chunk / n_dev) * n_dev)  # a multiple of the device count
     is_none = lambda x: x is None
@@ -225,7 +233,7 @@ def compile_ahead(
     deviations: DriveDeviation,
     config: SolverConfig = SolverConfig(),  # noqa: B008  (frozen, hashable default)
     devices=None,
-    chunk_size: int = 32,
+    chunk_size: int | None = None,
 ) -> concurrent.futures.Future:
     """Compile the program that a `sweep` of these inputs runs, in a background thread.
 
@@ -265,7 +273,7 @@ def sweep(
     deviations: DriveDeviation,
     config: SolverConfig = SolverConfig(),  # noqa: B008  (frozen, hashable default)
     devices=None,
-    chunk_size: int = 32,
+    chunk_size: int | None = None,
     progress: bool = False,
 ) -> Result:
     """Simulate a batch of designs.
@@ -288,7 +296,8 @@ def sweep(
             the command line does; on 2 cores a 256-design deviation sweep ran 1.8-2.2x faster, a
             64-design parameter sweep 1.6-1.9x). ``jax.devices()[:1]`` forces one. The same code
             runs multi-host after ``jax.distributed.initialize()`` with ``devices=jax.devices()``.
-        chunk_size: Designs per compiled call (rounded up to a multiple of the device count).
+        chunk_size: Designs per compiled call (rounded up to a multiple of the device count);
+            default `CHUNK_PER_DEVICE` (32) per device. It bounds the memory of a call.
         progress: Print a progress line to stderr.
 
     Returns:

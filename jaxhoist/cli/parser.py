@@ -273,7 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--dt", type=float, default=None, help="time step [s] (default 1e-3)")
     w.add_argument("--t-end", type=float, default=None, help="simulated time [s], > 5 s (default: the whole profile)")
     w.add_argument("--slack", choices=("hard", "smooth", "off"), default=None, help="slack model (default hard)")
-    w.add_argument("--chunk-size", type=int, default=32, help="designs per compiled batch (default 32)")
+    w.add_argument(
+        "--chunk-size", type=int, default=None, help="designs per compiled batch (default 32 per core or GPU)"
+    )
     add_cores_option(w)
     add_profile_options(w)
     add_equaliser_options(w)

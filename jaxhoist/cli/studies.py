@@ -157,7 +157,8 @@ def cmd_sweep(args: argparse.Namespace) -> None:
         raise ValueError("give at least one grid: --xi start:stop:count and/or --kappa-s start:stop:count")
     B = math.prod(g.size for g in grids.values())
     limits.check_count("the grids (--xi x --kappa-s)", B, limits.MAX_DESIGNS, "designs")
-    limits.check_count("--chunk-size", args.chunk_size, limits.MAX_DESIGNS, "designs per batch")
+    if args.chunk_size is not None:
+        limits.check_count("--chunk-size", args.chunk_size, limits.MAX_DESIGNS, "designs per batch")
     for name, g in grids.items():  # the grids are linear: their ends bound every value
         for value in (g[0], g[-1]):
             try:
@@ -165,7 +166,8 @@ def cmd_sweep(args: argparse.Namespace) -> None:
             except ValueError as exc:
                 raise ValueError(f"--{name.replace('_', '-')}: {exc}") from None
     case, params, profile, dev, cfg = study_case(args)
-    limits.check_run(params, profile, cfg, designs=B, chunk=args.chunk_size, labels=LABELS)
+    chunk = args.chunk_size or jh.batch.CHUNK_PER_DEVICE * len(jh.sweep_devices() or [None])
+    limits.check_run(params, profile, cfg, designs=B, chunk=chunk, labels=LABELS)
     mesh = np.meshgrid(*grids.values(), indexing="ij")
     points = {name: m.ravel() for name, m in zip(grids, mesh, strict=True)}
     devs = sweep_deviations(dev, params.n_ropes, points, B)
