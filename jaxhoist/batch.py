@@ -171,6 +171,13 @@ def sweep_devices(devices=None) -> tuple | None:
 CHUNK_PER_DEVICE = 32
 
 
+def default_chunk(devices=None) -> int:
+    """Designs per compiled call by default: `CHUNK_PER_DEVICE` for each of the devices a sweep
+    shards over (`sweep_devices`; one where it runs unsharded)."""
+    devices = sweep_devices(devices)
+    return CHUNK_PER_DEVICE * (len(devices) if devices else 1)
+
+
 class Plan(NamedTuple):
     """How `sweep` runs a batch: the program of one chunk, the chunk size, the batch layout
     (`batch_axes`) and how a chunk's inputs are placed on the devices."""
@@ -191,7 +198,7 @@ def plan(params, profile, deviations, config, devices, chunk_size) -> Plan:
     check_inputs(take(params, p_axes, 0), profile, take(deviations, d_axes, 0), config)
     devices = sweep_devices(devices)
     n_dev = len(devices) if devices else 1
-    chunk_size = CHUNK_PER_DEVICE * n_dev if chunk_size is None else chunk_size
+    chunk_size = default_chunk(devices) if chunk_size is None else chunk_size
     if not (isinstance(chunk_size, int) and not isinstance(chunk_size, bool) and chunk_size >= 1):
         raise ValueError(f"chunk_size = {chunk_size!r} must be an integer >= 1")
     limits.check_run(take(params, p_axes, 0), profile, config, designs=B, chunk=chunk_size)

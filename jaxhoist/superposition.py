@@ -22,6 +22,7 @@ from .batch import sweep
 from .deviation import DriveDeviation
 from .motion import TrapezoidalProfile
 from .params import HoistParams
+from .result import DIFFERENTIABLE_FIELDS
 from .solver import SolverConfig
 
 #: Default solver settings for design: paper discretisation, ropes tight ("off"), records every 10 ms.
@@ -34,16 +35,8 @@ BASIS_SCALE = 1e-5
 
 #: The `jaxhoist.Result` fields that are linear in the deviation while the ropes stay tight (the
 #: ones `basis_responses` scales to unit deviations; the others are the no-deviation run's).
-LINEAR_FIELDS = (
-    "tension_bottom",
-    "tension_top",
-    "torque_top",
-    "torque_bottom",
-    "conveyance_disp",
-    "conveyance_acc",
-    "deviation",
-    "equaliser_stroke",
-)
+#: The slack mask and the constraint residual are not linear in the deviation.
+LINEAR_FIELDS = tuple(f for f in DIFFERENTIABLE_FIELDS if f not in ("mask", "constraint_residual"))
 
 
 def basis_deviations(k: int, scale: float = 1.0, designs: int | None = None) -> DriveDeviation:

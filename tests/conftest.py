@@ -9,6 +9,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import os
 
+# XLA's older CPU fusion emitters compile this project's programs ~30 % faster (one descent:
+# 5-6 s against 8-9 s), and run single runs no slower (14-15 against 18-20 us per step), but
+# sweeps 20-50 % slower: only the compile-bound test suite uses them (a full run: 3070
+# against 3560 CPU-seconds, measured on 2 cores). Results agree to round-off (a descent
+# through slack episodes: 1.2e-6 N, 6e-12 relative). Set before JAX's first operation (the
+# flags are read when the CPU backend starts); notebook kernels and CLI subprocesses inherit
+# them.
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+
 import jax
 import pytest
 

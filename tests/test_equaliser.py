@@ -439,8 +439,11 @@ def test_allocate_tolerances_respects_the_stroke():
 
     cfg = design.DESIGN_CONFIG.replace(n_elements=3, dt=2e-3, t_end=4.0, record_every=5)
     P = PAPER.replace(equaliser=jh.Equaliser(stroke=1e-3))
-    alloc = design.allocate_tolerances(0.10, samples=64, params=P, config=cfg, steps=100, verify=3, settle=1.0)
-    basis = design.basis_responses(P, PROFILE, cfg)
+    # One basis for the allocation and the fresh sample, in the verification's program.
+    basis = design.basis_responses(P, PROFILE, cfg, chunk=design.verification_chunk(3))
+    alloc = design.allocate_tolerances(
+        0.10, samples=64, params=P, config=cfg, steps=100, verify=3, settle=1.0, basis=basis
+    )
     rng = np.random.default_rng(1)  # a fresh sample of drums: xi ~ U(-t, t), kappa ~ U(0, t), alpha ~ U(0, 2 pi)
     draws = tuple(
         jnp.asarray(x)

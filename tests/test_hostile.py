@@ -28,6 +28,7 @@ from hypothesis import strategies as st
 import jaxhoist as jh
 from jaxhoist import casefile, io, limits, metrics
 from jaxhoist.cli import main
+from jaxhoist.result import nan_tangent_unless
 
 P = jh.HoistParams.paper()
 GOOD_META = json.dumps({"case": casefile.paper_case()})
@@ -692,13 +693,18 @@ def test_gradients_at_invalid_points_are_nan():
         res = jh.simulate(P, jh.TrapezoidalProfile(), jh.DriveDeviation.paper(xi=xi), cfg)
         return metrics.tension_imbalance(res, smooth=True, settle=0.0)
 
-    grad = jax.jit(jax.grad(f))
+    # Forward mode through the run (a program about a third of reverse mode's to compile); the
+    # guard's rule is linear in the tangent, and reverse mode transposes it (checked below on
+    # the rule alone; reverse mode through a run equals forward mode, tests/test_gradients.py).
+    grad = jax.jit(jax.jacfwd(f))
     assert np.isnan(float(grad(jnp.float64(np.nan))))
     assert np.isnan(float(grad(jnp.float64(1e6))))  # diverged: tensions beyond 1000 x static
     g = float(grad(jnp.float64(1e-3)))
     h = 1e-6
     fd = (float(f(1e-3 + h)) - float(f(1e-3 - h))) / (2 * h)
     assert np.isfinite(g) and abs(g - fd) < 1e-4 * max(1.0, abs(fd)), (g, fd)
+    guarded = lambda x: nan_tangent_unless(x**3, x < 1.0)
+    assert float(jax.grad(guarded)(0.5)) == 0.75 and np.isnan(float(jax.grad(guarded)(2.0)))
 
 
 # --- 5. sweeps: diverged designs flagged and reported (exit 3 after writing) ----------------------------------------
