@@ -18,9 +18,11 @@ from pathlib import Path
 
 import jax
 
+from jaxhoist.cli.app import usable_cores  # importing the command line runs no JAX operation
+
 # One CPU device per core, as the command line sets it up (jaxhoist.cli.app.use_cores): sweeps
 # that name no devices shard over them. Before any JAX operation (the imports below make arrays).
-jax.config.update("jax_num_cpu_devices", len(os.sched_getaffinity(0)))
+jax.config.update("jax_num_cpu_devices", usable_cores())
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402

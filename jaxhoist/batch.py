@@ -196,9 +196,11 @@ def plan(params, profile, deviations, config, devices, chunk_size) -> Plan:
     params_module.check_values(params)
     deviation_module.check_values(deviations)
     check_inputs(take(params, p_axes, 0), profile, take(deviations, d_axes, 0), config)
+    # Both from the caller's ``devices``: resolved twice, ``jax.devices()[:1]`` (None once
+    # resolved) would read as "every device" the second time.
+    chunk_size = default_chunk(devices) if chunk_size is None else chunk_size
     devices = sweep_devices(devices)
     n_dev = len(devices) if devices else 1
-    chunk_size = default_chunk(devices) if chunk_size is None else chunk_size
     if not (isinstance(chunk_size, int) and not isinstance(chunk_size, bool) and chunk_size >= 1):
         raise ValueError(f"chunk_size = {chunk_size!r} must be an integer >= 1")
     limits.check_run(take(params, p_axes, 0), profile, config, designs=B, chunk=chunk_size)
