@@ -19,7 +19,7 @@ from . import equaliser as equaliser_module
 from . import limits
 from . import params as params_module
 from .deviation import DriveDeviation
-from .driver import check_inputs, n_records, run_impl, split_needed
+from .driver import advance_impl, check_inputs, finish_impl, n_records, split_needed, start_config, start_impl
 from .params import OPTIONAL_FIELDS, ROPE_FIELDS, SCALAR_FIELDS, HoistParams
 from .progress import Progress
 from .result import Result
@@ -102,19 +102,59 @@ def take(tree, axes, idx):
 
 
 class BatchProgram:
-    """One chunk's jitted, vmapped simulation (`compiled_batch`) and the background compilation
-    of it that `compile_ahead` may have started: a call waits for that compilation instead of
-    repeating it."""
+    """One chunk's jitted, vmapped simulation (`compiled_batch`): the initial states (``start``,
+    a program shared by every run length, `batch_start`) and the run from them (``rest``),
+    with the background compilation that `compile_ahead` may have started: a call waits for
+    that compilation instead of repeating it."""
 
-    def __init__(self, fn: Callable) -> None:
-        self.fn = fn
+    def __init__(self, start: Callable, rest: jax.stages.Wrapped) -> None:
+        self.start, self.rest = start, rest
         self.pending: concurrent.futures.Future | None = None
 
-    def __call__(self, *args):
+    def run(self, params, profile, deviations) -> Result:
+        """The chunk's `Result` ``(chunk, ...)``."""
+        state, rec0 = self.start(params, profile, deviations)
+        return self.rest(params, profile, deviations, state, rec0)
+
+    def compile(self, params, profile, deviations) -> None:
+        """Compile both programs for inputs laid out as these (the start runs: its outputs, placed
+        on the devices as a chunk's are, are the inputs the run's program is compiled for)."""
+        state, rec0 = self.start(params, profile, deviations)
+        self.rest.lower(params, profile, deviations, state, rec0).compile()
+
+    def __call__(self, *args) -> Result:
         if self.pending is not None:
             # Its outcome is the jit cache's: on failure the call compiles again, and raises.
             concurrent.futures.wait([self.pending])
-        return self.fn(*args)
+        return self.run(*args)
+
+
+def on_devices(fn: Callable, devices, in_axes: tuple) -> Callable:
+    """``fn`` (vmapped with ``in_axes``) run by each of ``devices`` on its share of the batch
+    (None: ``fn`` itself, on the default device).
+
+    Each device runs its own designs, vmapped, with no communication: under shard_map the
+    rare branches' "any design" (frames.any_design, a psum over the vmapped axis) is over the
+    device's designs. Sharded by jit alone, that psum became an all-reduce across the devices
+    at every step, which made 16 designs on 2 CPU devices 1.7x slower than on one.
+    """
+    if not devices:
+        return fn
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+    P = jax.sharding.PartitionSpec
+    spec = lambda axes: jax.tree_util.tree_map(
+        lambda a: P() if a is None else P("batch"), axes, is_leaf=lambda x: x is None
+    )
+    return jax.shard_map(fn, mesh=mesh, in_specs=tuple(spec(a) for a in in_axes), out_specs=P("batch"), check_vma=False)
+
+
+@functools.lru_cache(maxsize=32)
+def batch_start(config, p_tree, p_leaves, d_tree, d_leaves, devices) -> Callable:
+    """The jitted, vmapped initial states of a chunk, one program per
+    `jaxhoist.driver.start_config` and batch layout (shared by every run length)."""
+    in_axes = (jax.tree_util.tree_unflatten(p_tree, p_leaves), None, jax.tree_util.tree_unflatten(d_tree, d_leaves))
+    fn = jax.vmap(lambda p, prof, d: start_impl(p, prof, d, config), in_axes=in_axes)
+    return jax.jit(on_devices(fn, devices, in_axes))
 
 
 @functools.lru_cache(maxsize=32)
@@ -126,25 +166,15 @@ def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, s
     # A named axis lets the rare branches (restarts, impacts) stay branches under vmap. With
     # unbatched parameters every design has the same matrices: factor them once, for all.
     shared = all(a is None for a in p_leaves)
-    fn = jax.vmap(
-        lambda p, prof, d: run_impl(p, prof, d, config, n_rec, batch_axis=AXIS, shared=shared, split=split),
-        in_axes=(p_axes, None, d_axes),
-        axis_name=AXIS,
-    )
-    if devices:
-        # Each device runs its own designs, vmapped, with no communication: under shard_map the
-        # rare branches' "any design" (frames.any_design, a psum over the vmapped axis) is over
-        # the device's designs. Sharded by jit alone, that psum became an all-reduce across the
-        # devices at every step, which made 16 designs on 2 CPU devices 1.7x slower than on one.
-        mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-        P = jax.sharding.PartitionSpec
-        spec = lambda axes: jax.tree_util.tree_map(
-            lambda a: P() if a is None else P("batch"), axes, is_leaf=lambda x: x is None
-        )
-        fn = jax.shard_map(
-            fn, mesh=mesh, in_specs=(spec(p_axes), P(), spec(d_axes)), out_specs=P("batch"), check_vma=False
-        )
-    return BatchProgram(jax.jit(fn))
+
+    def rest(p, prof, d, state, rec0):
+        _, recs = advance_impl(p, prof, d, config, state, n_rec, 0, AXIS, shared, split)
+        return finish_impl(rec0, recs)
+
+    in_axes = (p_axes, None, d_axes, 0, 0)
+    fn = jax.vmap(rest, in_axes=in_axes, axis_name=AXIS)
+    start = batch_start(start_config(config), p_tree, p_leaves, d_tree, d_leaves, devices)
+    return BatchProgram(start, jax.jit(on_devices(fn, devices, in_axes)))
 
 
 def sweep_devices(devices=None) -> tuple | None:
@@ -266,7 +296,7 @@ def compile_ahead(
 
     def work():
         try:
-            pl.program.fn.lower(p, profile, d).compile()
+            pl.program.compile(p, profile, d)
             future.set_result(None)
         except BaseException as err:  # handed to whoever waits on the future
             future.set_exception(err)

@@ -52,7 +52,24 @@ def start_impl(params, profile, dev, cfg: SolverConfig):
     return state, sample(params, profile, dev, cfg, ctx, state, jnp.float64(0.0))
 
 
-start = jax.jit(start_impl, static_argnames=("cfg",))
+def start_config(cfg: SolverConfig) -> SolverConfig:
+    """``cfg`` without what the initial state does not depend on (the run's length and its
+    recording): runs that differ only there share `start`'s compiled program.
+
+    The initial state is about a third of a run's compiled program (one descent: 2.6 of 7 s of
+    compile, 229 of 515 fusions). A second and third run length then took 6.6-9.3 s to compile
+    and run instead of 10.3-15.9 s (`simulate` and an 8-design `jaxhoist.sweep`, XLA's default
+    flags, 2-core CPU, two rounds); the first about the same.
+    """
+    return cfg.replace(t_end=None, record_every=1, record="point")
+
+
+start_program = jax.jit(start_impl, static_argnames=("cfg",))
+
+
+def start(params, profile, dev, cfg: SolverConfig):
+    """`start_impl`, compiled once per `start_config` of ``cfg``."""
+    return start_program(params, profile, dev, start_config(cfg))
 
 
 def advance_impl(
@@ -158,6 +175,16 @@ def prepend(rec0, recs):
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b], axis=0), rec0, recs)
 
 
+def finish_impl(rec0, recs) -> Result:
+    """The run's `Result` from the initial record and the advanced ones (`prepend`, then
+    `jaxhoist.result.guard_gradients`; not jitted)."""
+    return guard_gradients(prepend(rec0, recs))
+
+
+#: `finish_impl` in one compiled call (op by op it would be one small program per field).
+finish = jax.jit(finish_impl)
+
+
 def run_impl(
     params,
     profile,
@@ -175,7 +202,7 @@ def run_impl(
     """
     state, rec0 = start_impl(params, profile, dev, cfg)
     _, recs = advance_impl(params, profile, dev, cfg, state, n_records, 0, batch_axis, shared, split)
-    return guard_gradients(prepend(rec0, recs))
+    return finish_impl(rec0, recs)
 
 
 run = jax.jit(run_impl, static_argnames=("cfg", "n_records", "split"))
@@ -283,7 +310,10 @@ def simulate(
     if progress and concrete:
         res = run_chunked(params, profile, deviation, config, n_rec)
     else:
-        res = run(params, profile, deviation, config, n_rec, split=split_needed(profile, config))
+        # Two programs, not `run`'s one: the initial state's is shared by every run length.
+        state, rec0 = start(params, profile, deviation, config)
+        _, recs = advance(params, profile, deviation, config, state, n_rec, split=split_needed(profile, config))
+        res = finish(rec0, recs)
     if concrete:
         raise_if_diverged(res)
     return res
@@ -305,4 +335,4 @@ def run_chunked(params, profile, dev, cfg: SolverConfig, n_rec: int, chunks: int
             done += m
             bar.update(done, f"t = {done * cfg.record_every * cfg.dt:8.2f} s")
     recs = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs, axis=0), *parts)
-    return prepend(rec0, recs)
+    return finish(rec0, recs)

@@ -16,7 +16,11 @@ import os
 # through slack episodes: 1.2e-6 N, 6e-12 relative). Set before JAX's first operation (the
 # flags are read when the CPU backend starts); notebook kernels and CLI subprocesses inherit
 # them.
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+# Each flag once (dict.fromkeys): xdist workers inherit the flag from the controller, and a
+# flag given twice would be another compilation-cache key than the same flag once.
+os.environ["XLA_FLAGS"] = " ".join(
+    dict.fromkeys((os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").split())
+)
 
 import jax
 import pytest

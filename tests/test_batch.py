@@ -140,8 +140,8 @@ def test_compile_ahead_compiles_the_sweeps_program_once(paper_params, paper_prof
     from jaxhoist import batch
 
     traces = []
-    real = batch.run_impl
-    monkeypatch.setattr(batch, "run_impl", lambda *a, **kw: traces.append(1) or real(*a, **kw))
+    real = batch.advance_impl  # the run's program (the initial state's is shared: `batch_start`)
+    monkeypatch.setattr(batch, "advance_impl", lambda *a, **kw: traces.append(1) or real(*a, **kw))
     cfg = CFG.replace(t_end=0.2, n_elements=2)  # a program of its own (no other test traces it)
     devs = lambda xs: jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(jnp.asarray(xs))
     ahead = jh.compile_ahead(paper_params, paper_profile, devs([0.0, 1e-3, 2e-3]), cfg)

@@ -311,3 +311,15 @@ def test_chunked_run_equals_one_call(paper_params, paper_profile):
     for a, b in zip(jax.tree_util.tree_leaves(part), jax.tree_util.tree_leaves(whole)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert not np.any(np.asarray(recs.tension_bottom)[5:])  # zeros past ``count``
+    # `simulate` runs the initial state and the run from it as two programs, `run` as one: the
+    # same arithmetic. The first program's static key leaves out the run's length and its
+    # recording, so that every run length shares it.
+    from jaxhoist.driver import run, start_config
+
+    single = run(paper_params, paper_profile, dev, cfg, 233, split=split)
+    for name in ("tension_bottom", "conveyance_acc", "torque_top", "slack"):
+        a, b = np.asarray(getattr(single, name)), np.asarray(getattr(one, name))
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * np.abs(a).max(), err_msg=name)
+    other = cfg.replace(t_end=2.0, record_every=10, record="mean")
+    assert start_config(other) == start_config(cfg) and hash(start_config(other)) == hash(start_config(cfg))
+    assert start_config(cfg.replace(dt=1e-3)) != start_config(cfg)
