@@ -53,15 +53,24 @@ def start_impl(params, profile, dev, cfg: SolverConfig):
 
 
 def start_config(cfg: SolverConfig) -> SolverConfig:
-    """``cfg`` without what the initial state does not depend on (the run's length and its
-    recording): runs that differ only there share `start`'s compiled program.
+    """``cfg`` without what the initial state does not depend on (the run's length, its
+    recording, and a slack law other than "smooth"): runs that differ only there share
+    `start`'s compiled program.
 
     The initial state is about a third of a run's compiled program (one descent: 2.6 of 7 s of
     compile, 229 of 515 fusions). A second and third run length then took 6.6-9.3 s to compile
     and run instead of 10.3-15.9 s (`simulate` and an 8-design `jaxhoist.sweep`, XLA's default
     flags, 2-core CPU, two rounds); the first about the same.
     """
-    return cfg.replace(t_end=None, record_every=1, record="point")
+    # At t = 0 every rope is tight: the slack law enters the initial state only when smooth
+    # (the contact as a force), so "off" and "hard" share one program.
+    d = SolverConfig()
+    law = (
+        {}
+        if cfg.slack == "smooth"
+        else {"slack": "hard", "temperature": d.temperature, "contact_iterations": d.contact_iterations}
+    )
+    return cfg.replace(t_end=None, record_every=1, record="point", **law)
 
 
 start_program = jax.jit(start_impl, static_argnames=("cfg",))

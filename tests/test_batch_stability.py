@@ -45,8 +45,11 @@ SCRIPT = textwrap.dedent("""
 def test_large_batches_complete_repeatedly(devices):
     # Generous: compilation of both programs takes ~1 min on a loaded 2-core machine; the runs
     # themselves are short (t_end = 0.05 s). A hang is the only way to use it up.
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    env.update(JAX_PLATFORMS="cpu", JAX_NUM_CPU_DEVICES=str(devices))
+    # The suite's XLA flags (its faster-compiling fusion emitters, tests/conftest.py) less any
+    # device count, which JAX_NUM_CPU_DEVICES sets. The hang was a batched LAPACK call in the
+    # loop waiting on XLA's thread pool: a matter of the program, not of the fusion emitters.
+    flags = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]
+    env = dict(os.environ, XLA_FLAGS=" ".join(flags), JAX_PLATFORMS="cpu", JAX_NUM_CPU_DEVICES=str(devices))
     proc = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=900, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rep = json.loads(proc.stdout.strip().splitlines()[-1])

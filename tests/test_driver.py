@@ -322,4 +322,5 @@ def test_chunked_run_equals_one_call(paper_params, paper_profile):
         np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * np.abs(a).max(), err_msg=name)
     other = cfg.replace(t_end=2.0, record_every=10, record="mean")
     assert start_config(other) == start_config(cfg) and hash(start_config(other)) == hash(start_config(cfg))
-    assert start_config(cfg.replace(dt=1e-3)) != start_config(cfg)
+    assert start_config(cfg.replace(slack="off", temperature=0.1)) == start_config(cfg)
+    assert start_config(cfg.replace(dt=1e-3)) != start_config(cfg) != start_config(cfg.replace(slack="smooth"))
