@@ -56,3 +56,15 @@ def paper_profile():
     import jaxhoist as jh
 
     return jh.TrapezoidalProfile()
+
+
+@pytest.fixture(scope="session")
+def cpu_devices_env():
+    """``env(devices)``: the environment of a subprocess that runs JAX on ``devices`` CPU devices,
+    with the suite's XLA flags (its faster-compiling fusion emitters) less any device count."""
+
+    def env(devices: int) -> dict:
+        flags = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]
+        return dict(os.environ, XLA_FLAGS=" ".join(flags), JAX_PLATFORMS="cpu", JAX_NUM_CPU_DEVICES=str(devices))
+
+    return env

@@ -1,7 +1,6 @@
 """Batch sweeps: equal to one-at-a-time runs, chunked, sharded over (fake CPU) devices."""
 
 import json
-import os
 import subprocess
 import sys
 import textwrap
@@ -95,7 +94,7 @@ def test_sweep_errors(paper_params, paper_profile):
         jh.sweep(paper_params, paper_profile, jh.DriveDeviation.paper(), CFG)
 
 
-def test_sharded_sweep_matches_unsharded_on_4_cpu_devices():
+def test_sharded_sweep_matches_unsharded_on_4_cpu_devices(cpu_devices_env):
     code = textwrap.dedent("""
         import os, json
         import jax, jax.numpy as jnp, numpy as np
@@ -113,8 +112,9 @@ def test_sharded_sweep_matches_unsharded_on_4_cpu_devices():
         diff = lambda r: float(np.abs(np.asarray(r.tension_bottom) - T).max() / np.abs(T).max())
         print(json.dumps({"diff": max(diff(a), diff(c)), "shape": list(a.tension_bottom.shape)}))
     """)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=cpu_devices_env(4), timeout=600
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     rep = json.loads(out.stdout.strip().splitlines()[-1])
     assert rep["shape"] == [6, 21, 2]

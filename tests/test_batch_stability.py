@@ -8,7 +8,6 @@ command line's default on 2 cores: every device runs its share, `jaxhoist.sweep_
 """
 
 import json
-import os
 import subprocess
 import sys
 import textwrap
@@ -42,14 +41,12 @@ SCRIPT = textwrap.dedent("""
 
 @pytest.mark.slow
 @pytest.mark.parametrize("devices", [1, 2])
-def test_large_batches_complete_repeatedly(devices):
+def test_large_batches_complete_repeatedly(devices, cpu_devices_env):
     # Generous: compilation of both programs takes ~1 min on a loaded 2-core machine; the runs
     # themselves are short (t_end = 0.05 s). A hang is the only way to use it up.
-    # The suite's XLA flags (its faster-compiling fusion emitters, tests/conftest.py) less any
-    # device count, which JAX_NUM_CPU_DEVICES sets. The hang was a batched LAPACK call in the
-    # loop waiting on XLA's thread pool: a matter of the program, not of the fusion emitters.
-    flags = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]
-    env = dict(os.environ, XLA_FLAGS=" ".join(flags), JAX_PLATFORMS="cpu", JAX_NUM_CPU_DEVICES=str(devices))
+    # The suite's XLA flags: the hang was a batched LAPACK call in the loop waiting on XLA's
+    # thread pool, a matter of the program, not of the fusion emitters.
+    env = cpu_devices_env(devices)
     proc = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, timeout=900, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rep = json.loads(proc.stdout.strip().splitlines()[-1])
