@@ -17,7 +17,7 @@ import jax as _jax
 _jax.config.update("jax_enable_x64", True)
 
 from . import design, equaliser, metrics, stroke_design  # noqa: E402
-from .batch import compile_ahead, sweep, sweep_devices  # noqa: E402
+from .batch import compile_ahead, sweep  # noqa: E402
 from .deviation import DriveDeviation  # noqa: E402
 from .driver import simulate  # noqa: E402
 from .emergency import EmergencyStop  # noqa: E402
@@ -25,6 +25,7 @@ from .equaliser import Equaliser  # noqa: E402
 from .modal import modes, natural_frequencies, track_modes  # noqa: E402
 from .motion import ConstantLength, TrapezoidalProfile, profile_from_dict  # noqa: E402
 from .params import HoistParams  # noqa: E402
+from .placement import sweep_devices  # noqa: E402
 from .profiles_scurve import SCurveProfile  # noqa: E402
 from .profiles_tabulated import TabulatedProfile  # noqa: E402
 from .result import Result  # noqa: E402

@@ -21,6 +21,7 @@ from . import params as params_module
 from .deviation import DriveDeviation
 from .driver import advance_impl, check_inputs, finish_impl, n_records, split_needed, start_config, start_impl
 from .params import OPTIONAL_FIELDS, ROPE_FIELDS, SCALAR_FIELDS, HoistParams
+from .placement import default_chunk, on_devices, placer, sweep_devices
 from .progress import Progress
 from .result import Result
 from .solver import SolverConfig
@@ -129,25 +130,6 @@ class BatchProgram:
         return self.run(*args)
 
 
-def on_devices(fn: Callable, devices, in_axes: tuple) -> Callable:
-    """``fn`` (vmapped with ``in_axes``) run by each of ``devices`` on its share of the batch
-    (None: ``fn`` itself, on the default device).
-
-    Each device runs its own designs, vmapped, with no communication: under shard_map the
-    rare branches' "any design" (frames.any_design, a psum over the vmapped axis) is over the
-    device's designs. Sharded by jit alone, that psum became an all-reduce across the devices
-    at every step, which made 16 designs on 2 CPU devices 1.7x slower than on one.
-    """
-    if not devices:
-        return fn
-    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-    P = jax.sharding.PartitionSpec
-    spec = lambda axes: jax.tree_util.tree_map(
-        lambda a: P() if a is None else P("batch"), axes, is_leaf=lambda x: x is None
-    )
-    return jax.shard_map(fn, mesh=mesh, in_specs=tuple(spec(a) for a in in_axes), out_specs=P("batch"), check_vma=False)
-
-
 @functools.lru_cache(maxsize=32)
 def batch_start(config, p_tree, p_leaves, d_tree, d_leaves, devices) -> Callable:
     """The jitted, vmapped initial states of a chunk, one program per
@@ -175,37 +157,6 @@ def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, s
     fn = jax.vmap(rest, in_axes=in_axes, axis_name=AXIS)
     start = batch_start(start_config(config), p_tree, p_leaves, d_tree, d_leaves, devices)
     return BatchProgram(start, jax.jit(on_devices(fn, devices, in_axes)))
-
-
-def sweep_devices(devices=None) -> tuple | None:
-    """The devices a sweep shards its batch over; None for one device, unsharded.
-
-    ``devices=None`` takes every device of the default backend (`jax.devices()`) of a
-    single-process run: several GPUs, or several CPU devices (one per core, e.g. the
-    ``jaxhoist`` command line's ``--cores``, or ``jax.config.update("jax_num_cpu_devices", N)``
-    before the first JAX operation). A run with one device, and a multi-process run, stays on
-    one device unless given ``devices`` explicitly. ``devices=jax.devices()[:1]`` forces one.
-    """
-    if devices is None:
-        devices = jax.devices() if jax.process_count() == 1 else ()
-    devices = tuple(devices)
-    if len(devices) == 1 and devices[0] == jax.devices()[0]:
-        return None  # the default device: the unsharded program
-    return devices or None
-
-
-#: Designs per device in one compiled call of a sweep by default (measured, 2 s runs of a
-#: deviation sweep of 256 designs on 2 CPU cores: chunks of 32 per device 1.20 us per
-#: design-step, of 16 per device 2.44 us, no faster than one core; 1 device: 32 per call
-#: 2.5 us, 64 2.0 us, 128 1.7 us, noisy).
-CHUNK_PER_DEVICE = 32
-
-
-def default_chunk(devices=None) -> int:
-    """Designs per compiled call by default: `CHUNK_PER_DEVICE` for each of the devices a sweep
-    shards over (`sweep_devices`; one where it runs unsharded)."""
-    devices = sweep_devices(devices)
-    return CHUNK_PER_DEVICE * (len(devices) if devices else 1)
 
 
 class Plan(NamedTuple):
@@ -242,21 +193,7 @@ def plan(params, profile, deviations, config, devices, chunk_size) -> Plan:
     d_leaves, d_tree = jax.tree_util.tree_flatten(d_axes, is_leaf=is_none)
     layout = (p_tree, tuple(p_leaves), d_tree, tuple(d_leaves))
     program = compiled_batch(config, n_rec, *layout, devices, split_needed(profile, config))
-    if devices:
-        mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-        batched = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-        replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-
-        def shard(tree, axes):
-            return jax.tree_util.tree_map(
-                lambda x, a: jax.device_put(x, replicated if a is None else batched), tree, axes, is_leaf=is_none
-            )
-    else:
-
-        def shard(tree, axes):
-            return tree
-
-    return Plan(program, chunk, p_axes, d_axes, B, shard)
+    return Plan(program, chunk, p_axes, d_axes, B, placer(devices))
 
 
 def chunk_inputs(pl: Plan, params, deviations, first: int):

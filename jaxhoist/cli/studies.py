@@ -166,7 +166,7 @@ def cmd_sweep(args: argparse.Namespace) -> None:
             except ValueError as exc:
                 raise ValueError(f"--{name.replace('_', '-')}: {exc}") from None
     case, params, profile, dev, cfg = study_case(args)
-    chunk = args.chunk_size or jh.batch.default_chunk()
+    chunk = args.chunk_size or jh.placement.default_chunk()
     limits.check_run(params, profile, cfg, designs=B, chunk=chunk, labels=LABELS)
     mesh = np.meshgrid(*grids.values(), indexing="ij")
     points = {name: m.ravel() for name, m in zip(grids, mesh, strict=True)}

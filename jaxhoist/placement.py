@@ -1,0 +1,72 @@
+"""Where a sweep's designs run: the devices it shards over, the designs per compiled call, and
+each device's share of the batch."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import numpy as np
+
+
+def sweep_devices(devices=None) -> tuple | None:
+    """The devices a sweep shards its batch over; None for one device, unsharded.
+
+    ``devices=None`` takes every device of the default backend (`jax.devices()`) of a
+    single-process run: several GPUs, or several CPU devices (one per core, e.g. the
+    ``jaxhoist`` command line's ``--cores``, or ``jax.config.update("jax_num_cpu_devices", N)``
+    before the first JAX operation). A run with one device, and a multi-process run, stays on
+    one device unless given ``devices`` explicitly. ``devices=jax.devices()[:1]`` forces one.
+    """
+    if devices is None:
+        devices = jax.devices() if jax.process_count() == 1 else ()
+    devices = tuple(devices)
+    if len(devices) == 1 and devices[0] == jax.devices()[0]:
+        return None  # the default device: the unsharded program
+    return devices or None
+
+
+#: Designs per device in one compiled call of a sweep by default (measured, 2 s runs of a
+#: deviation sweep of 256 designs on 2 CPU cores: chunks of 32 per device 1.20 us per
+#: design-step, of 16 per device 2.44 us, no faster than one core; 1 device: 32 per call
+#: 2.5 us, 64 2.0 us, 128 1.7 us, noisy).
+CHUNK_PER_DEVICE = 32
+
+
+def default_chunk(devices=None) -> int:
+    """Designs per compiled call by default: `CHUNK_PER_DEVICE` for each of the devices a sweep
+    shards over (`sweep_devices`; one where it runs unsharded)."""
+    devices = sweep_devices(devices)
+    return CHUNK_PER_DEVICE * (len(devices) if devices else 1)
+
+
+def on_devices(fn: Callable, devices, in_axes: tuple) -> Callable:
+    """``fn`` (vmapped with ``in_axes``) run by each of ``devices`` on its share of the batch
+    (None: ``fn`` itself, on the default device).
+
+    Each device runs its own designs, vmapped, with no communication: under shard_map the
+    rare branches' "any design" (frames.any_design, a psum over the vmapped axis) is over the
+    device's designs. Sharded by jit alone, that psum became an all-reduce across the devices
+    at every step, which made 16 designs on 2 CPU devices 1.7x slower than on one.
+    """
+    if not devices:
+        return fn
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+    P = jax.sharding.PartitionSpec
+    spec = lambda axes: jax.tree_util.tree_map(
+        lambda a: P() if a is None else P("batch"), axes, is_leaf=lambda x: x is None
+    )
+    return jax.shard_map(fn, mesh=mesh, in_specs=tuple(spec(a) for a in in_axes), out_specs=P("batch"), check_vma=False)
+
+
+def placer(devices) -> Callable:
+    """``place(tree, axes)``: a chunk's inputs put on ``devices`` (None: left where they are),
+    the leaves batched along ``axes`` (0) split across them, the others (None) replicated."""
+    if not devices:
+        return lambda tree, axes: tree
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+    batched = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    return lambda tree, axes: jax.tree_util.tree_map(
+        lambda x, a: jax.device_put(x, replicated if a is None else batched), tree, axes, is_leaf=lambda x: x is None
+    )
