@@ -1,4 +1,5 @@
-"""Batch sweeps: many designs in one jit-compiled, vmapped call, optionally sharded over devices."""
+"""Batch sweeps: many designs per jit-compiled, vmapped call (the initial states, then the run from
+them), optionally sharded over devices."""
 
 from __future__ import annotations
 
@@ -211,10 +212,12 @@ def compile_ahead(
     devices=None,
     chunk_size: int | None = None,
 ) -> concurrent.futures.Future:
-    """Compile the program that a `sweep` of these inputs runs, in a background thread.
+    """Compile the programs that a `sweep` of these inputs runs, in a background thread.
 
-    Only the layout matters (which leaves are batched, B, the shapes, ``config``, the
-    profile's kind), not the values: a later `sweep` of inputs laid out the same way runs
+    The initial states' program is compiled and run on the first chunk (it is cheap; its
+    outputs are the inputs the run's program is compiled for), then the run's program is
+    compiled. Only the layout matters (which leaves are batched, B, the shapes, ``config``,
+    the profile's kind), not the values: a later `sweep` of inputs laid out the same way runs
     without compiling, and one that starts while this compilation is in flight waits for it.
     Use it to compile while something else runs (e.g. the next study's sweep while this
     one's results are analysed). The inputs are validated now, as `sweep` validates them
@@ -256,7 +259,8 @@ def sweep(
 
     Any leaf of ``params`` / ``deviations`` may carry a leading batch axis of size B (see
     `batch_axes`). The batch runs in chunks of ``chunk_size`` designs (bounding memory),
-    each one vmapped, jit-compiled call (compiled once). Batched values are validated
+    each one vmapped, jit-compiled call of two programs (the initial states, shared by every
+    run length, then the run from them; compiled once). Batched values are validated
     concretely (the same rules as the constructors). Results equal one-at-a-time
     `jaxhoist.simulate` to round-off. A diverged design does not raise: it is flagged
     in ``Result.status`` (with a warning).
@@ -273,7 +277,7 @@ def sweep(
             64-design parameter sweep 1.6-1.9x). ``jax.devices()[:1]`` forces one. The same code
             runs multi-host after ``jax.distributed.initialize()`` with ``devices=jax.devices()``.
         chunk_size: Designs per compiled call (rounded up to a multiple of the device count);
-            default `CHUNK_PER_DEVICE` (32) per device. It bounds the memory of a call.
+            default `jaxhoist.placement.CHUNK_PER_DEVICE` (32) per device. It bounds the memory of a call.
         progress: Print a progress line to stderr.
 
     Returns:

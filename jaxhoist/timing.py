@@ -49,8 +49,9 @@ def time_step(
 
     Returns ``us_per_call`` (and ``fraction_of_step``, relative to one full step) of
     ``assemble``, ``factor``, ``solve_kkt``, ``step``, ``record`` and ``rest`` (see the module
-    docstring), then the whole run (``simulate`` without progress): ``compile_s``, ``run_s``,
-    ``steps_per_s`` and ``run_us_per_step`` (recording included).
+    docstring), then the whole run, compiled as one program (`jaxhoist.driver.run`: the
+    arithmetic of ``simulate``, which compiles it as two, `jaxhoist.driver.start_config`):
+    ``compile_s``, ``run_s``, ``steps_per_s`` and ``run_us_per_step`` (recording included).
     """
     return time_step_and_run(params, profile, deviation, config or SolverConfig(), repeats)[0]
 

@@ -140,15 +140,18 @@ def test_compile_ahead_compiles_the_sweeps_program_once(paper_params, paper_prof
     from jaxhoist import batch
 
     traces = []
-    real = batch.advance_impl  # the run's program (the initial state's is shared: `batch_start`)
+    real, real_start = batch.advance_impl, batch.start_impl  # the run's program and the initial states'
     monkeypatch.setattr(batch, "advance_impl", lambda *a, **kw: traces.append(1) or real(*a, **kw))
+    monkeypatch.setattr(batch, "start_impl", lambda *a, **kw: traces.append(0) or real_start(*a, **kw))
     cfg = CFG.replace(t_end=0.2, n_elements=2)  # a program of its own (no other test traces it)
     devs = lambda xs: jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(jnp.asarray(xs))
     ahead = jh.compile_ahead(paper_params, paper_profile, devs([0.0, 1e-3, 2e-3]), cfg)
-    assert ahead.result(timeout=900) is None and len(traces) == 1
+    # (The initial states' program is shared by every run length: traced at most once here.)
+    assert ahead.result(timeout=900) is None and traces.count(1) == 1 and traces.count(0) <= 1
     assert jh.compile_ahead(paper_params, paper_profile, devs([1e-4, 2e-4, 3e-4]), cfg) is ahead
+    seen = list(traces)
     res = jh.sweep(paper_params, paper_profile, devs([5e-4, 0.0, 1e-3]), cfg)
-    assert len(traces) == 1
+    assert traces == seen
     # Static bottom tension m_c g / k at t = 0 (plus the small eq. 6 offset), every design.
     np.testing.assert_allclose(np.asarray(res.tension_bottom[:, 0, :]), paper_params.m_c * 9.81 / 2, rtol=2e-3)
     with pytest.raises(ValueError, match="chunk_size"):  # validated now, as sweep validates

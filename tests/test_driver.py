@@ -287,7 +287,7 @@ def test_chunked_run_equals_one_call(paper_params, paper_profile):
     # partly used (``count``), and each chunk pads its last checkpoint segment: 233 records in
     # chunks of 12 (19 full, one of 5), segments of 4 records (the last padded). The padded
     # records must neither advance the state nor reach the result. (Two elements per rope
-    # and 2 ms steps keep the three compiled programs small.)
+    # and 2 ms steps keep the compiled programs small.)
     from jaxhoist.driver import segment_plan
 
     cfg = jh.SolverConfig(n_elements=2, dt=2e-3, t_end=0.466, record_every=1, slack="hard")
@@ -323,4 +323,12 @@ def test_chunked_run_equals_one_call(paper_params, paper_profile):
     other = cfg.replace(t_end=2.0, record_every=10, record="mean")
     assert start_config(other) == start_config(cfg) and hash(start_config(other)) == hash(start_config(cfg))
     assert start_config(cfg.replace(slack="off", temperature=0.1)) == start_config(cfg)
+    # ... which is sound only while "off" and "hard" start alike: compiled each under its own key.
+    from jaxhoist.driver import start_program
+
+    for a, b in zip(
+        jax.tree_util.tree_leaves(start_program(paper_params, paper_profile, dev, cfg.replace(slack="off"))),
+        jax.tree_util.tree_leaves(start_program(paper_params, paper_profile, dev, cfg)),
+    ):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert start_config(cfg.replace(dt=1e-3)) != start_config(cfg) != start_config(cfg.replace(slack="smooth"))
