@@ -40,6 +40,17 @@ def default_chunk(devices=None) -> int:
     return CHUNK_PER_DEVICE * (len(devices) if devices else 1)
 
 
+def per_design(axes, batched, replicated):
+    """``axes`` (an in_axes pytree: 0 or None per leaf) with each 0 replaced by ``batched`` and
+    each None by ``replicated``: a leaf's placement by whether it has the batch axis."""
+    return jax.tree_util.tree_map(lambda a: replicated if a is None else batched, axes, is_leaf=lambda x: x is None)
+
+
+def batch_mesh(devices) -> jax.sharding.Mesh:
+    """The one-axis mesh (``"batch"``) of a sweep's devices."""
+    return jax.sharding.Mesh(np.asarray(devices), ("batch",))
+
+
 def on_devices(fn: Callable, devices, in_axes: tuple) -> Callable:
     """``fn`` (vmapped with ``in_axes``) run by each of ``devices`` on its share of the batch
     (None: ``fn`` itself, on the default device).
@@ -51,12 +62,9 @@ def on_devices(fn: Callable, devices, in_axes: tuple) -> Callable:
     """
     if not devices:
         return fn
-    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
     P = jax.sharding.PartitionSpec
-    spec = lambda axes: jax.tree_util.tree_map(
-        lambda a: P() if a is None else P("batch"), axes, is_leaf=lambda x: x is None
-    )
-    return jax.shard_map(fn, mesh=mesh, in_specs=tuple(spec(a) for a in in_axes), out_specs=P("batch"), check_vma=False)
+    specs = tuple(per_design(a, P("batch"), P()) for a in in_axes)
+    return jax.shard_map(fn, mesh=batch_mesh(devices), in_specs=specs, out_specs=P("batch"), check_vma=False)
 
 
 def placer(devices) -> Callable:
@@ -64,9 +72,8 @@ def placer(devices) -> Callable:
     the leaves batched along ``axes`` (0) split across them, the others (None) replicated."""
     if not devices:
         return lambda tree, axes: tree
-    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-    batched = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-    replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    mesh, P = batch_mesh(devices), jax.sharding.PartitionSpec
+    batched, replicated = jax.sharding.NamedSharding(mesh, P("batch")), jax.sharding.NamedSharding(mesh, P())
     return lambda tree, axes: jax.tree_util.tree_map(
-        lambda x, a: jax.device_put(x, replicated if a is None else batched), tree, axes, is_leaf=lambda x: x is None
+        lambda x, a: jax.device_put(x, per_design(a, batched, replicated)), tree, axes, is_leaf=lambda x: x is None
     )
