@@ -99,8 +99,11 @@ def leaf_labels(params: HoistParams) -> list[str]:
 
 
 def take(tree, axes, idx):
-    """Slice the batched leaves of ``tree`` at ``idx`` (an index or index array)."""
-    return jax.tree_util.tree_map(lambda x, a: x if a is None else x[idx], tree, axes, is_leaf=lambda x: x is None)
+    """Slice the batched leaves of ``tree`` at ``idx`` (an index or index array), on the host
+    (NumPy: indexing a jax array op by op compiles a gather per shape)."""
+    return jax.tree_util.tree_map(
+        lambda x, a: x if a is None else jnp.asarray(np.asarray(x)[idx]), tree, axes, is_leaf=lambda x: x is None
+    )
 
 
 class BatchProgram:
@@ -293,8 +296,9 @@ def sweep(
             keep = min(chunk, B - first)
             parts.append(jax.tree_util.tree_map(lambda x, keep=keep: np.asarray(x)[:keep], out))
             bar.update(min(first + chunk, B), f"{min(first + chunk, B)}/{B} designs")
-    res = jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.concatenate(xs, axis=0)), *parts)
-    bad = np.where(np.asarray(res.status) != 0)[0]
+    host = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs, axis=0), *parts)
+    res = jax.tree_util.tree_map(jnp.asarray, host)
+    bad = np.where(~np.all(host.valid, axis=-1))[0]  # Result.status != 0, on the host
     if bad.size:
         # One diverged design must not discard the others: flag it (Result.status) and warn.
         times = np.asarray(res.first_bad_time)[bad]

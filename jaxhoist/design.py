@@ -16,6 +16,7 @@ within the stroke (`jaxhoist.stroke_design.max_stroke_xi` sizes xi against the s
 
 from __future__ import annotations
 
+import operator
 from typing import NamedTuple
 
 import jax
@@ -39,14 +40,15 @@ from .superposition import (
     basis_responses,
     bound_rank,
     check_basis,
+    draw_sets,
     drum_deviations,
     drum_imbalance,
     sample_p95,
     superposable,
-    uniform_draws,
 )
 from .superposition import TensionHistory as TensionHistory
 from .superposition import superpose as superpose
+from .superposition import uniform_draws as uniform_draws
 
 
 class XiTolerance(NamedTuple):
@@ -257,6 +259,15 @@ def allocate_tolerances(
             raise ValueError(f"{name} = {val!r} must be > 0 (relative cost weight)")
     if not (isinstance(samples, int) and samples >= 20):
         raise ValueError(f"samples = {samples!r} must be an integer >= 20 (a 95th percentile needs them)")
+    if not (isinstance(verify, (int, np.integer)) and not isinstance(verify, bool) and verify >= 0):
+        raise ValueError(f"verify = {verify!r} must be an integer >= 0 (fresh drums re-simulated)")
+    try:  # any integer, NumPy and JAX integer scalars included (a static argument from here on)
+        index = None if isinstance(seed, bool) else operator.index(seed)
+    except TypeError:
+        index = None
+    if index is None:
+        raise ValueError(f"seed = {seed!r} must be an integer (of the drum samples' random keys)")
+    seed, verify = index, int(verify)
     if confidence is not None and not (isinstance(confidence, float) and 0.5 <= confidence < 1):
         raise ValueError(f"confidence = {confidence!r} must be None or a fraction in [0.5, 1)")
     rank = None if confidence is None else bound_rank(samples, 0.95, confidence)
@@ -270,7 +281,8 @@ def allocate_tolerances(
     # Every evaluation on the basis is one compiled call (op by op, the 80 or so evaluations
     # of the bisection and the history cost ~0.3 s each).
     p95_at = jax.jit(sample_p95, static_argnames=("settle", "smooth", "q", "rank", "stroke", "limit"))
-    draws = uniform_draws(jax.random.PRNGKey(seed), samples, k)
+    # The design sample (seed), the verification drums (seed + 1), the fresh sample (seed + 2).
+    draws, vd, fresh = draw_sets(seed, (samples, verify, 16 * samples), k)
     # With an equaliser each drum must also stay within the (smallest) stroke.
     within = {} if params.equaliser is None else {"stroke": float(jnp.min(params.equaliser.stroke)), "limit": limit}
 
@@ -321,11 +333,9 @@ def allocate_tolerances(
     t_xi, t_kappa = (float(x) for x in jnp.exp(log_t))
     bound = float(p95(log_t))
     p = float(p95_at(basis, t_xi, t_kappa, draws, settle, **within)[0])
-    fresh = uniform_draws(jax.random.PRNGKey(seed + 2), 16 * samples, k)
     fresh_p95 = float(p95_at(basis, t_xi, t_kappa, fresh, settle, smooth=False, **within)[0])
     v_p95 = v_err = None
     if verify:
-        vd = uniform_draws(jax.random.PRNGKey(seed + 1), verify, k)
         devs = drum_deviations(t_xi, t_kappa, vd)
         res = sweep(params, profile, devs, config.replace(slack="hard"), chunk_size=VERIFY_CHUNK, progress=progress)
         # One compiled call (op by op it compiles a dozen small programs, ~0.6 s).

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 
 import jax.numpy as jnp
+import numpy as np
 
 from ._pytree import Leaf, as_float, check, is_concrete, pytree_dataclass, set_field, static_field
 
@@ -122,9 +123,13 @@ class TrapezoidalProfile:
     @property
     def phase_times(self):
         """(t1, t2, t3, v_peak): end of acceleration, start of deceleration, end of motion [s], peak speed [m/s]."""
-        dist = self.l_max - self.l0
-        v_peak = jnp.minimum(self.v_max, jnp.sqrt(self.a_max * dist))
-        t1 = v_peak / self.a_max
+        # Concrete (validation, run lengths): NumPy, the same correctly rounded arithmetic
+        # without a small compilation per operation; traced: jax.numpy.
+        xp = np if is_concrete(self) else jnp
+        l0, l_max, v_max, a_max = (xp.asarray(x) for x in (self.l0, self.l_max, self.v_max, self.a_max))
+        dist = l_max - l0
+        v_peak = xp.minimum(v_max, xp.sqrt(a_max * dist))
+        t1 = v_peak / a_max
         t_cruise = (dist - v_peak * t1) / v_peak
         return t1, t1 + t_cruise, 2.0 * t1 + t_cruise, v_peak
 

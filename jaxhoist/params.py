@@ -5,8 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 import jax.numpy as jnp
+import numpy as np
 
-from ._pytree import Leaf, as_float, broadcast_rope, check, pytree_dataclass, set_field, static_field
+from ._pytree import Leaf, as_float, broadcast_rope, check, is_concrete, pytree_dataclass, set_field, static_field
 from .equaliser import Equaliser
 from .equaliser import check_values as check_equaliser
 
@@ -19,6 +20,12 @@ SCALAR_FIELDS = ("m_c", "J_cx", "J_cz", "k_c", "c_c", "r1", "r2", "d", "R", "g")
 
 _POSITIVE = "> 0"
 _NONNEG = ">= 0"
+
+
+def _positive(x):
+    return x > 0
+
+
 _RULES = {
     "rho": (_POSITIVE, lambda x: x > 0),
     "J": (_POSITIVE, lambda x: x > 0),
@@ -168,18 +175,17 @@ def check_values(params: HoistParams) -> None:
     if params.breaking_force is not None:
         check("HoistParams.breaking_force", params.breaking_force, "> 0 [N]", lambda x: x > 0)
     # Costello's stiffness must be positive definite, or the rope has no stable rest state.
-    p = params
-    check(
-        "HoistParams Qa*Qd - Qb*Qc",
-        p.Qa * p.Qd - p.Qb * p.Qc,
-        "> 0 (Qa Qd > Qb Qc: a positive-definite rope)",
-        lambda x: x > 0,
-    )
-    check(
-        "HoistParams Qa*Qd - ((Qb+Qc)/2)^2",
-        p.Qa * p.Qd - 0.25 * (p.Qb + p.Qc) ** 2,
-        "> 0 (the symmetric stiffness of eq. (3) must be positive definite)",
-        lambda x: x > 0,
-    )
-    if p.equaliser is not None:
-        check_equaliser(p.equaliser)
+    # (On the host: op by op in XLA each product would be a small compilation.)
+    q = {n: getattr(params, n) for n in ("Qa", "Qb", "Qc", "Qd")}
+    if is_concrete(q):
+        Qa, Qb, Qc, Qd = (np.asarray(x) for x in q.values())
+        rule = "> 0 (Qa Qd > Qb Qc: a positive-definite rope)"
+        check("HoistParams Qa*Qd - Qb*Qc", Qa * Qd - Qb * Qc, rule, _positive)
+        check(
+            "HoistParams Qa*Qd - ((Qb+Qc)/2)^2",
+            Qa * Qd - 0.25 * (Qb + Qc) ** 2,
+            "> 0 (the symmetric stiffness of eq. (3) must be positive definite)",
+            _positive,
+        )
+    if params.equaliser is not None:
+        check_equaliser(params.equaliser)

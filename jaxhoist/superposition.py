@@ -15,6 +15,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import equaliser as eqm
 from . import metrics
@@ -42,16 +43,16 @@ LINEAR_FIELDS = tuple(f for f in DIFFERENTIABLE_FIELDS if f not in ("mask", "con
 def basis_deviations(k: int, scale: float = 1.0, designs: int | None = None) -> DriveDeviation:
     """The 3k + 1 basis deviations of size ``scale``: none, xi_i, kappa_i at alpha = 0, kappa_i at
     alpha = pi/2; ``designs`` > 3k + 1 pads them with copies of the first (no deviation)."""
-    lobes = jnp.arange(1, k + 1, dtype=jnp.float64)
-    eye = scale * jnp.eye(k)
-    zero = jnp.zeros((k,))
+    # NumPy, not jax.numpy: built op by op, these constants cost a dozen small compilations.
+    eye, zero = scale * np.eye(k), np.zeros(k)
     rows = [(zero, zero, zero)]
     rows += [(zero, zero, eye[i]) for i in range(k)]
     rows += [(eye[i], zero, zero) for i in range(k)]
-    rows += [(eye[i], jnp.full((k,), jnp.pi / 2), zero) for i in range(k)]
+    rows += [(eye[i], np.full(k, np.pi / 2), zero) for i in range(k)]
     rows += rows[:1] * max(0, (designs or 0) - len(rows))
-    kap, alp, xi = (jnp.stack(c) for c in zip(*rows))
-    return DriveDeviation(kappa_s=kap, lobes=jnp.broadcast_to(lobes, kap.shape), alpha=alp, xi=xi)
+    kap, alp, xi = (np.stack(c) for c in zip(*rows))
+    lobes = np.broadcast_to(np.arange(1, k + 1, dtype=np.float64), kap.shape)
+    return DriveDeviation(kappa_s=kap, lobes=lobes, alpha=alp, xi=xi)
 
 
 def basis_responses(
@@ -77,14 +78,17 @@ def basis_responses(
     n = 3 * k + 1
     devs = basis_deviations(k, BASIS_SCALE, designs=chunk)
     res = sweep(free, profile, devs, config.replace(slack="hard"), chunk_size=chunk or n, progress=progress)
-    res = jax.tree_util.tree_map(lambda x: x[:n], res)
-    if bool(jnp.any(res.slack)) or bool(jnp.any(res.status)):
+    # On the host (NumPy: the same IEEE operations), not op by op in XLA: each field's slice
+    # and scaling would be a small compilation (~0.05 s each, measured).
+    res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], res)
+    if bool(np.any(res.slack)) or not bool(np.all(res.valid)):
         return sweep(free, profile, basis_deviations(k), config.replace(slack="off"), progress=progress)
 
-    def unit(x):
-        return x[:1] + (x - x[:1]) / BASIS_SCALE
+    def unit(x):  # times the reciprocal: what XLA made of the division, so the basis is unchanged
+        return x[:1] + (x - x[:1]) * (1.0 / BASIS_SCALE)
 
-    return res._replace(**{f: unit(getattr(res, f)) for f in LINEAR_FIELDS if getattr(res, f) is not None})
+    scaled = {f: unit(getattr(res, f)) for f in LINEAR_FIELDS if getattr(res, f) is not None}
+    return jax.tree_util.tree_map(jnp.asarray, res._replace(**scaled))
 
 
 def superpose(basis, xi, kappa, alpha, field: str = "tension_bottom"):
@@ -127,6 +131,14 @@ def uniform_draws(key, samples: int, k: int):
         jax.random.uniform(kv, (samples, k)),
         jax.random.uniform(ka, (samples, k), maxval=2 * jnp.pi),
     )
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def draw_sets(seed: int, sizes: tuple, k: int) -> tuple:
+    """Several sets of `uniform_draws` in one compiled call (each alone compiles for ~0.4 s):
+    set i is ``uniform_draws(PRNGKey(seed + i), sizes[i], k)``, bit for bit. A size of 0
+    gives an empty set."""
+    return tuple(uniform_draws(jax.random.PRNGKey(seed + i), n, k) for i, n in enumerate(sizes))
 
 
 def drum_deviations(t_xi, t_kappa, draws) -> DriveDeviation:

@@ -112,6 +112,40 @@ def test_superposition_is_exact_and_allocation_feasible():
         assert cost(a, lo) >= alloc.cost * (1 - 1e-3)
 
 
+def test_draw_sets_are_the_uniform_draws_of_their_seeds():
+    # allocate_tolerances draws its three samples in one compiled call: bit for bit the draws
+    # of seed, seed + 1, seed + 2, each alone (an empty set included).
+    from jaxhoist import superposition
+
+    sets = superposition.draw_sets(5, (32, 0, 7), 3)
+    for i, n in enumerate((32, 0, 7)):
+        alone = design.uniform_draws(jax.random.PRNGKey(5 + i), n, 3)
+        for got, want in zip(sets[i], alone):
+            assert got.shape == (n, 3)
+            np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    assert float(np.abs(np.asarray(sets[0][0][:7]) - np.asarray(sets[2][0])).max()) > 0  # other seeds differ
+
+
+@pytest.mark.parametrize(
+    "kwargs,name",
+    [
+        ({"limit": 1.5}, "limit"),
+        ({"c_xi": 0.0}, "c_xi"),
+        ({"samples": 10}, "samples"),
+        ({"confidence": 1.0}, "confidence"),
+        ({"verify": -1}, "verify"),
+        ({"verify": 2.5}, "verify"),
+        ({"seed": 1.5}, "seed"),
+        ({"seed": "1"}, "seed"),
+        ({"seed": True}, "seed"),
+    ],
+)
+def test_allocate_tolerances_refuses_bad_arguments_before_simulating(kwargs, name, monkeypatch):
+    monkeypatch.setattr(design, "basis_responses", lambda *a, **k: pytest.fail("reached the basis runs"))
+    with pytest.raises(ValueError, match=f"^{name} = "):
+        design.allocate_tolerances(**kwargs)
+
+
 def test_bound_rank_against_the_binomial():
     from scipy.stats import binom
 
