@@ -25,7 +25,7 @@ import numpy as np
 import optax
 
 from . import equaliser as eqm
-from . import metrics
+from . import limits, metrics
 from .batch import sweep
 from .deviation import DriveDeviation
 from .driver import simulate
@@ -257,17 +257,14 @@ def allocate_tolerances(
     for name, val in (("c_xi", c_xi), ("c_kappa", c_kappa)):
         if not (isinstance(val, (int, float)) and val > 0):
             raise ValueError(f"{name} = {val!r} must be > 0 (relative cost weight)")
-    if not (isinstance(samples, int) and samples >= 20):
-        raise ValueError(f"samples = {samples!r} must be an integer >= 20 (a 95th percentile needs them)")
-    if not (isinstance(verify, (int, np.integer)) and not isinstance(verify, bool) and verify >= 0):
-        raise ValueError(f"verify = {verify!r} must be an integer >= 0 (fresh drums re-simulated)")
+    samples = limits.check_count("samples", samples, limits.MAX_DESIGNS, "drum samples", minimum=20)
+    verify = limits.check_count("verify", verify, limits.MAX_DESIGNS, "fresh drums re-simulated", minimum=0)
     try:  # any integer, NumPy and JAX integer scalars included (a static argument from here on)
-        index = None if isinstance(seed, bool) else operator.index(seed)
+        key = None if isinstance(seed, bool) else operator.index(seed)
     except TypeError:
-        index = None
-    if index is None:
+        key = None
+    if key is None:
         raise ValueError(f"seed = {seed!r} must be an integer (of the drum samples' random keys)")
-    seed, verify = index, int(verify)
     if confidence is not None and not (isinstance(confidence, float) and 0.5 <= confidence < 1):
         raise ValueError(f"confidence = {confidence!r} must be None or a fraction in [0.5, 1)")
     rank = None if confidence is None else bound_rank(samples, 0.95, confidence)
@@ -282,7 +279,7 @@ def allocate_tolerances(
     # of the bisection and the history cost ~0.3 s each).
     p95_at = jax.jit(sample_p95, static_argnames=("settle", "smooth", "q", "rank", "stroke", "limit"))
     # The design sample (seed), the verification drums (seed + 1), the fresh sample (seed + 2).
-    draws, vd, fresh = draw_sets(seed, (samples, verify, 16 * samples), k)
+    draws, vd, fresh = draw_sets(key, (samples, verify, 16 * samples), k)
     # With an equaliser each drum must also stay within the (smallest) stroke.
     within = {} if params.equaliser is None else {"stroke": float(jnp.min(params.equaliser.stroke)), "limit": limit}
 
