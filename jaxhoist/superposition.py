@@ -135,9 +135,17 @@ def uniform_draws(key, samples: int, k: int):
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def draw_sets(seed: int, sizes: tuple, k: int) -> tuple:
-    """Several sets of `uniform_draws` in one compiled call (each alone compiles for ~0.4 s):
-    set i is ``uniform_draws(PRNGKey(seed + i), sizes[i], k)``, bit for bit. A size of 0
-    gives an empty set."""
+    """Several sets of `uniform_draws` in one compiled call (each alone compiles for ~0.4 s).
+
+    Args:
+        seed: The first set's random seed (set i uses ``seed + i``).
+        sizes: Drums per set (a tuple of ints; 0 gives an empty set).
+        k: Ropes.
+
+    Returns:
+        One ``(u, v, alpha)`` triple per set, each ``(sizes[i], k)``: bit for bit
+        ``uniform_draws(jax.random.PRNGKey(seed + i), sizes[i], k)``.
+    """
     return tuple(uniform_draws(jax.random.PRNGKey(seed + i), n, k) for i, n in enumerate(sizes))
 
 
