@@ -100,7 +100,8 @@ def leaf_labels(params: HoistParams) -> list[str]:
 
 def take(tree, axes, idx):
     """Slice the batched leaves of ``tree`` at ``idx`` (an index or index array), on the host
-    (NumPy: indexing a jax array op by op compiles a gather per shape)."""
+    (NumPy: indexing a jax array op by op compiles a gather per shape): concrete, addressable
+    leaves only, as `plan` and `chunk_inputs` have them."""
     return jax.tree_util.tree_map(
         lambda x, a: x if a is None else jnp.asarray(np.asarray(x)[idx]), tree, axes, is_leaf=lambda x: x is None
     )

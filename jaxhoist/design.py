@@ -259,12 +259,12 @@ def allocate_tolerances(
             raise ValueError(f"{name} = {val!r} must be > 0 (relative cost weight)")
     samples = limits.check_count("samples", samples, limits.MAX_DESIGNS, "drum samples", minimum=20)
     verify = limits.check_count("verify", verify, limits.MAX_DESIGNS, "fresh drums re-simulated", minimum=0)
-    try:  # any integer, NumPy and JAX integer scalars included (a static argument from here on)
+    try:  # any integer, NumPy and JAX integer scalars included
         key = None if isinstance(seed, bool) else operator.index(seed)
     except TypeError:
         key = None
-    if key is None:
-        raise ValueError(f"seed = {seed!r} must be an integer (of the drum samples' random keys)")
+    if key is None or not -(2**63) <= key <= 2**63 - 3:  # seed + 2 must fit an int64
+        raise ValueError(f"seed = {seed!r} must be an integer in [-2**63, 2**63 - 3] (the drum samples' random keys)")
     if confidence is not None and not (isinstance(confidence, float) and 0.5 <= confidence < 1):
         raise ValueError(f"confidence = {confidence!r} must be None or a fraction in [0.5, 1)")
     rank = None if confidence is None else bound_rank(samples, 0.95, confidence)
@@ -279,7 +279,7 @@ def allocate_tolerances(
     # of the bisection and the history cost ~0.3 s each).
     p95_at = jax.jit(sample_p95, static_argnames=("settle", "smooth", "q", "rank", "stroke", "limit"))
     # The design sample (seed), the verification drums (seed + 1), the fresh sample (seed + 2).
-    draws, vd, fresh = draw_sets(key, (samples, verify, 16 * samples), k)
+    draws, vd, fresh = draw_sets(np.int64(key), (samples, verify, 16 * samples), k)
     # With an equaliser each drum must also stay within the (smallest) stroke.
     within = {} if params.equaliser is None else {"stroke": float(jnp.min(params.equaliser.stroke)), "limit": limit}
 

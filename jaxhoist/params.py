@@ -20,12 +20,6 @@ SCALAR_FIELDS = ("m_c", "J_cx", "J_cz", "k_c", "c_c", "r1", "r2", "d", "R", "g")
 
 _POSITIVE = "> 0"
 _NONNEG = ">= 0"
-
-
-def _positive(x):
-    return x > 0
-
-
 _RULES = {
     "rho": (_POSITIVE, lambda x: x > 0),
     "J": (_POSITIVE, lambda x: x > 0),
@@ -162,6 +156,10 @@ class HoistParams:
         if self.equaliser is not None:
             out["equaliser"] = self.equaliser.to_dict()
         return out
+
+
+def _positive(x):
+    return x > 0
 
 
 def check_values(params: HoistParams) -> None:

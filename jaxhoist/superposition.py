@@ -133,12 +133,12 @@ def uniform_draws(key, samples: int, k: int):
     )
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def draw_sets(seed: int, sizes: tuple, k: int) -> tuple:
+@functools.partial(jax.jit, static_argnums=(1, 2))  # the seed traced: one program for every seed
+def draw_sets(seed, sizes: tuple, k: int) -> tuple:
     """Several sets of `uniform_draws` in one compiled call (each alone compiles for ~0.4 s).
 
     Args:
-        seed: The first set's random seed (set i uses ``seed + i``).
+        seed: The first set's random seed, an integer (set i uses ``seed + i``).
         sizes: Drums per set (a tuple of ints; 0 gives an empty set).
         k: Ropes.
 

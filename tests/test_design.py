@@ -138,12 +138,38 @@ def test_draw_sets_are_the_uniform_draws_of_their_seeds():
         ({"seed": 1.5}, "seed"),
         ({"seed": "1"}, "seed"),
         ({"seed": True}, "seed"),
+        ({"seed": 2**63 - 2}, "seed"),  # seed + 2 would overflow the int64 key
+        ({"samples": 100_001}, "samples"),  # limits.MAX_DESIGNS
     ],
 )
 def test_allocate_tolerances_refuses_bad_arguments_before_simulating(kwargs, name, monkeypatch):
     monkeypatch.setattr(design, "basis_responses", lambda *a, **k: pytest.fail("reached the basis runs"))
     with pytest.raises(ValueError, match=f"^{name} = "):
         design.allocate_tolerances(**kwargs)
+
+
+class _Reached(Exception):
+    pass
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{"seed": np.int64(3)}, {"seed": jnp.int32(3)}, {"samples": np.int64(64), "verify": np.int64(0)}]
+)
+def test_allocate_tolerances_takes_integer_scalars_and_draws_its_three_samples(kwargs, monkeypatch):
+    # Valid integer types pass the checks; the samples drawn are the design sample (seed), the
+    # verification drums (seed + 1) and the fresh sample 16x the design's (seed + 2).
+    calls = []
+
+    def draws(seed, sizes, k):
+        calls.append((int(seed), sizes, k))
+        raise _Reached
+
+    monkeypatch.setattr(design, "draw_sets", draws)
+    basis = design.TensionHistory(np.zeros((7, 3)), np.zeros((7, 3, 2)))  # the drawing comes first
+    with pytest.raises(_Reached):
+        design.allocate_tolerances(basis=basis, **kwargs)
+    samples, verify = int(kwargs.get("samples", 64)), int(kwargs.get("verify", 16))
+    assert calls == [(int(kwargs.get("seed", 0)), (samples, verify, 16 * samples), 2)]
 
 
 def test_bound_rank_against_the_binomial():
