@@ -18,27 +18,37 @@ OPTIONAL_FIELDS = ("breaking_force",)
 #: Scalar fields of the conveyance, guides and drums.
 SCALAR_FIELDS = ("m_c", "J_cx", "J_cz", "k_c", "c_c", "r1", "r2", "d", "R", "g")
 
-_POSITIVE = "> 0"
-_NONNEG = ">= 0"
+
+def _positive(x):
+    return x > 0
+
+
+def _nonnegative(x):
+    return x >= 0
+
+
+# (rule in words, predicate) pairs of `check`.
+_POSITIVE = ("> 0", _positive)
+_NONNEG = (">= 0", _nonnegative)
 _RULES = {
-    "rho": (_POSITIVE, lambda x: x > 0),
-    "J": (_POSITIVE, lambda x: x > 0),
-    "Qa": (_POSITIVE, lambda x: x > 0),
-    "Qd": (_POSITIVE, lambda x: x > 0),
+    "rho": _POSITIVE,
+    "J": _POSITIVE,
+    "Qa": _POSITIVE,
+    "Qd": _POSITIVE,
     "Qb": ("finite", lambda x: x == x),
     "Qc": ("finite", lambda x: x == x),
-    "zeta_u": (_NONNEG, lambda x: x >= 0),
-    "zeta_th": (_NONNEG, lambda x: x >= 0),
-    "m_c": (_POSITIVE, lambda x: x > 0),
-    "J_cx": (_POSITIVE, lambda x: x > 0),
-    "J_cz": (_POSITIVE, lambda x: x > 0),
-    "k_c": (_NONNEG, lambda x: x >= 0),
-    "c_c": (_NONNEG, lambda x: x >= 0),
-    "r1": (_NONNEG, lambda x: x >= 0),
-    "r2": (_NONNEG, lambda x: x >= 0),
-    "d": (_NONNEG, lambda x: x >= 0),
-    "R": (_POSITIVE, lambda x: x > 0),
-    "g": (_POSITIVE, lambda x: x > 0),
+    "zeta_u": _NONNEG,
+    "zeta_th": _NONNEG,
+    "m_c": _POSITIVE,
+    "J_cx": _POSITIVE,
+    "J_cz": _POSITIVE,
+    "k_c": _NONNEG,
+    "c_c": _NONNEG,
+    "r1": _NONNEG,
+    "r2": _NONNEG,
+    "d": _NONNEG,
+    "R": _POSITIVE,
+    "g": _POSITIVE,
 }
 
 
@@ -158,10 +168,6 @@ class HoistParams:
         return out
 
 
-def _positive(x):
-    return x > 0
-
-
 def check_values(params: HoistParams) -> None:
     """Validate the values of every field, of any shape (batched included); skipped when traced.
 
@@ -171,7 +177,7 @@ def check_values(params: HoistParams) -> None:
     for name, (rule, ok) in _RULES.items():
         check(f"HoistParams.{name}", getattr(params, name), rule, ok)
     if params.breaking_force is not None:
-        check("HoistParams.breaking_force", params.breaking_force, "> 0 [N]", lambda x: x > 0)
+        check("HoistParams.breaking_force", params.breaking_force, "> 0 [N]", _positive)
     # Costello's stiffness must be positive definite, or the rope has no stable rest state.
     # (On the host: op by op in XLA each product would be a small compilation.)
     q = {n: getattr(params, n) for n in ("Qa", "Qb", "Qc", "Qd")}
