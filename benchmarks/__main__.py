@@ -257,13 +257,15 @@ _GRAD_SCRIPT = r"""
 import json, resource, sys, time, jax, jax.numpy as jnp, jaxhoist as jh
 from jaxhoist import metrics
 mode, t_end = sys.argv[1], (None if sys.argv[2] == "None" else float(sys.argv[2]))
+mode, _, checkpoint = mode.partition(":")  # "gradient:segments": reverse mode, nested checkpoints
 P, prof = jh.HoistParams.paper(), jh.TrapezoidalProfile()
-cfg = jh.SolverConfig(t_end=t_end, record_every=10, slack="off")
+cfg = jh.SolverConfig(t_end=t_end, record_every=10, slack="off", checkpoint=checkpoint or "auto")
 def f(x):
     dev = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=jnp.stack([0.0 * x, x]))
     return metrics.tension_imbalance(jh.simulate(P, prof, dev, cfg), smooth=True)
 # d/dx of one input: forward mode carries one tangent through the scan (no checkpoints, no
-# stored steps); reverse mode is the one for many inputs (checkpointed, 3 passes).
+# stored steps); reverse mode is the one for many inputs (checkpointed: the forward pass, a recomputation of
+# each record, or two with nested segments, and the backward pass).
 derivative = {"forward": f, "jvp": jax.jacfwd(f), "gradient": jax.grad(f)}[mode]
 fn = jax.jit(derivative)
 rss = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -290,12 +292,13 @@ print(json.dumps(out))
 
 def gradient(t_end):
     out = {}
-    for mode in ("forward", "jvp", "gradient"):
+    for mode in ("forward", "jvp", "gradient", "gradient:segments"):
         proc = subprocess.run(
             [sys.executable, "-c", _GRAD_SCRIPT, mode, str(t_end)], capture_output=True, text=True, check=True
         )
         out[mode] = json.loads(proc.stdout.strip().splitlines()[-1])
-    for mode, key in (("gradient", ""), ("jvp", "jvp_")):  # reverse mode keeps the unprefixed keys
+    # Reverse mode ("auto" checkpoints) keeps the unprefixed keys.
+    for mode, key in (("gradient", ""), ("jvp", "jvp_"), ("gradient:segments", "segments_")):
         forward_s, derivative_s = out[mode]["side_by_side_s"]
         out[key + "time_ratio"] = derivative_s / forward_s
         out[key + "extra_rss_MB"] = out[mode]["max_rss_MB"] - out["forward"]["max_rss_MB"]
@@ -447,7 +450,15 @@ def _md_gradient(res, g):
     where measured, forward mode (`jax.jacfwd`)."""
     L = [f"## Derivative of the smooth imbalance with respect to xi ({g['t_end']})", ""]
     modes = [("forward mode (`jax.jacfwd`, one tangent)", "jvp", "jvp_")] if "jvp" in g else []
-    modes += [("reverse mode (`jax.grad`, checkpointed scan)", "gradient", "")]
+    modes += [('reverse mode (`jax.grad`, `checkpoint="auto"`: a state per record)', "gradient", "")]
+    if "gradient:segments" in g:
+        modes += [
+            (
+                'reverse mode, `checkpoint="segments"` (nested, ~2 sqrt(records) states)',
+                "gradient:segments",
+                "segments_",
+            )
+        ]
     L += [
         "Each in a fresh process; the time ratio to the forward run side by side in that process, the memory as max "
         "RSS over the forward run's (compilation included).",
@@ -473,8 +484,10 @@ def _md_gradient(res, g):
         "",
         "For a derivative with respect to one or a few inputs (drum errors, one parameter) forward mode is the one to "
         "use: one tangent rides along the scan, nothing is stored or recomputed. Reverse mode costs the same for any "
-        "number of inputs, and pays for it with checkpointed recomputation and a program about three times the "
-        "forward's to compile (most of its memory is compilation; its run holds O(sqrt(records))).",
+        "number of inputs, and pays for it with recomputation and a program about three times the forward's to "
+        'compile (most of its memory is compilation). With `checkpoint="auto"` a run whose states fit in '
+        "`jaxhoist.driver.RECORD_CHECKPOINT_BYTES` (32 MiB; a full descent counts 18 MB of states, XLA keeps 14 MB) recomputes each record "
+        "once; nested segments (any record count, O(sqrt(records)) states) recompute each record twice.",
     ]
     return L
 
@@ -522,7 +535,13 @@ def _md_targets(res):
         fwd = f"forward mode {g['jvp_time_ratio']:.1f}x, +{g['jvp_extra_rss_MB']:.0f} MB; " if "jvp" in g else ""
         L += [
             f"| derivative d(imbalance)/d(xi) | <= 3x forward, <= 256 MB over forward | {fwd}reverse mode "
-            f"{g['time_ratio']:.1f}x, +{g['extra_rss_MB']:.0f} MB |"
+            f"{g['time_ratio']:.1f}x, +{g['extra_rss_MB']:.0f} MB"
+            + (
+                f" (nested segments {g['segments_time_ratio']:.1f}x, +{g['segments_extra_rss_MB']:.0f} MB)"
+                if "gradient:segments" in g
+                else ""
+            )
+            + " |"
         ]
     return L
 

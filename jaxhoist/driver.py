@@ -1,4 +1,4 @@
-"""The scanned driver: initial state, nested checkpointed scans over steps, `simulate`."""
+"""The scanned driver: initial state, checkpointed scans over records and steps, `simulate`."""
 
 from __future__ import annotations
 
@@ -45,6 +45,25 @@ def segment_plan(n: int) -> tuple[int, int]:
     return seg, -(-n // seg)
 
 
+#: Reverse mode stores the state at every record (`SolverConfig.checkpoint` "auto") while one
+#: design's states take at most this many bytes [B]: a full descent (11 200 records of 1.6 kB at
+#: n = 5: 18 MB, of which XLA keeps 14 MB) then recomputes each record once instead of twice.
+RECORD_CHECKPOINT_BYTES = 32 * 2**20
+
+
+def checkpoint_plan(mode: str, n: int, state_bytes: int, batched: bool) -> tuple[int, int]:
+    """Checkpoint segments ``(length, segments)`` for ``n`` records under `SolverConfig.checkpoint`.
+
+    "records": one segment of all ``n`` (no checkpoint of its own: reverse mode stores the
+    state at each record); "segments": `segment_plan`; "auto": "records" when ``n`` states of
+    ``state_bytes`` fit in `RECORD_CHECKPOINT_BYTES` and the run is not ``batched`` (one design
+    of a sweep, or one chunk of a run), "segments" otherwise.
+    """
+    if mode == "auto":
+        mode = "records" if not batched and n * state_bytes <= RECORD_CHECKPOINT_BYTES else "segments"
+    return (n, 1) if mode == "records" else segment_plan(n)
+
+
 def start_impl(params, profile, dev, cfg: SolverConfig):
     """Initial state and its record (not jitted)."""
     ctx, dev = prepare(params, profile, dev, cfg)
@@ -54,7 +73,7 @@ def start_impl(params, profile, dev, cfg: SolverConfig):
 
 def start_config(cfg: SolverConfig) -> SolverConfig:
     """``cfg`` without what the initial state does not depend on (the run's length, its
-    recording, and a slack law other than "smooth"): runs that differ only there share
+    recording and checkpoints, and a slack law other than "smooth"): runs that differ only there share
     `start`'s compiled program.
 
     The initial state is about a third of a run's compiled program (one descent: 2.6 of 7 s of
@@ -70,7 +89,7 @@ def start_config(cfg: SolverConfig) -> SolverConfig:
         if cfg.slack == "smooth"
         else {"slack": "hard", "temperature": d.temperature, "contact_iterations": d.contact_iterations}
     )
-    return cfg.replace(t_end=None, record_every=1, record="point", **law)
+    return cfg.replace(t_end=None, record_every=1, record="point", checkpoint=d.checkpoint, **law)
 
 
 start_program = jax.jit(start_impl, static_argnames=("cfg",))
@@ -96,18 +115,20 @@ def advance_impl(
 ):
     """Advance ``n_records`` recording intervals from record index ``first``.
 
-    Nested, checkpointed scans: segments of ~sqrt(n_records) records (`segment_plan`),
-    each record being ``record_every`` steps, whose time-dependent matrices and factorisations
-    are computed ahead, vectorised over the steps (`plan_group`). Forward runs are unaffected; reverse-mode
-    differentiation stores only the states at segment and record boundaries and recomputes
-    the steps in between. The step index is scanned over (not carried), so time stays
-    unbatched under ``vmap``. ``batch_axis``: the vmap axis name when this is one design of a
-    batch (see `jaxhoist.frames.any_design`); ``shared``: the designs of that batch
-    share the parameters (see `jaxhoist.frames.Context`); ``split``: some step may
-    contain a jump of a(t) (`jaxhoist.frames.steps_split`; False leaves the split
-    branch out of the program); ``count``: advance only the first ``count`` (traced,
-    ``<= n_records``) of the ``n_records`` intervals, so that chunks of one compiled length
-    cover a run of any length (the records past ``count`` are zeros; None: all).
+    Checkpointed scans over records of ``record_every`` steps, whose time-dependent matrices and
+    factorisations are computed ahead, vectorised over the steps (`plan_group`); the records
+    in segments (`checkpoint_plan`: one segment of all records, or nested segments of
+    ~sqrt(n_records)). Forward runs compute the same values either way (to round-off);
+    reverse-mode differentiation stores only the states at segment and record boundaries and
+    recomputes the steps in between. The step
+    index is scanned over (not carried), so time stays unbatched under ``vmap``.
+    ``batch_axis``: the vmap axis name when this is one design of a batch (see
+    `jaxhoist.frames.any_design`); ``shared``: the designs of that batch share the parameters
+    (see `jaxhoist.frames.Context`); ``split``: some step may contain a jump of a(t)
+    (`jaxhoist.frames.steps_split`; False leaves the split branch out of the program);
+    ``count``: advance only the first ``count`` (traced, ``<= n_records``) of the
+    ``n_records`` intervals, so that chunks of one compiled length cover a run of any length
+    (the records past ``count`` are zeros; None: all).
 
     Returns:
         ``(final state, records)`` with records ``(n_records, ...)``.
@@ -153,7 +174,8 @@ def advance_impl(
         s = steps(s, r)
         return s, sample(params, profile, dev, cfg, ctx, s, ((r + 1) * every) * cfg.dt)
 
-    seg, n_seg = segment_plan(n_records)
+    state_bytes = sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(state))
+    seg, n_seg = checkpoint_plan(cfg.checkpoint, n_records, state_bytes, batch_axis is not None or count is not None)
     first = jnp.asarray(first, dtype=jnp.int64)
     index = first + jnp.arange(n_seg * seg, dtype=jnp.int64)
     padded = n_seg * seg != n_records or count is not None
@@ -168,9 +190,11 @@ def advance_impl(
         def maybe_record(s, r):
             return jax.lax.cond(r < stop, one_record, lambda s, r: (s, blank), s, r)
 
-    @jax.checkpoint
     def segment(s, rs):
         return jax.lax.scan(maybe_record if padded else one_record, s, rs)
+
+    if n_seg > 1:  # one segment: its records' states are what reverse mode stores
+        segment = jax.checkpoint(segment)
 
     state, recs = jax.lax.scan(segment, state, index.reshape(n_seg, seg))
     return state, jax.tree_util.tree_map(lambda x: x.reshape((n_seg * seg,) + x.shape[2:])[:n_records], recs)

@@ -14,6 +14,7 @@ SLACK_MODES = ("hard", "smooth", "off")
 INITIAL_STATES = ("static", "zero")
 INTEGRATORS = ("newmark", "generalized_alpha")
 RECORD_MODES = ("point", "mean")
+CHECKPOINTS = ("auto", "records", "segments")
 
 
 def is_int(x) -> bool:
@@ -61,6 +62,17 @@ class SolverConfig:
             t = 0 is the mean over the ``record_every`` steps of the interval ending at its
             time: a box filter against aliasing; t stays the interval's end, slack = any step
             slack, valid = all steps valid, constraint_residual = the interval's maximum).
+        checkpoint: What reverse mode (`jax.grad`) stores of the forward run; forward runs
+            and forward mode (`jax.jvp`, `jax.jacfwd`) compute the same values with each
+            (to round-off; each is its own compiled program). "records": the state at
+            every record (``(records, state)``: 1.6 kB per record at n = 5), each record
+            recomputed once on the way back; "segments": nested segments of ~sqrt(records)
+            records, ~2 sqrt(records) states for any record count, each record recomputed
+            twice (about one forward run more); "auto" (the default): "records" when one
+            design's states take at most `jaxhoist.driver.RECORD_CHECKPOINT_BYTES` and the run
+            is neither one design of a `jaxhoist.sweep` nor chunked, "segments" otherwise.
+            Under your own ``vmap`` of ``jax.grad``, "records" stores that much per design:
+            choose "segments" for large batches.
     """
 
     n_elements: int = 5
@@ -77,6 +89,7 @@ class SolverConfig:
     integrator: str = "newmark"
     rho_inf: float = 1.0
     record: str = "point"
+    checkpoint: str = "auto"
 
     def __post_init__(self) -> None:
         def bad(name: str, rule: str):
@@ -113,6 +126,8 @@ class SolverConfig:
             bad("rho_inf", "a number in [0, 1]")
         if self.record not in RECORD_MODES:
             bad("record", f"one of {RECORD_MODES}")
+        if self.checkpoint not in CHECKPOINTS:
+            bad("checkpoint", f"one of {CHECKPOINTS}")
 
     def replace(self, **changes) -> SolverConfig:
         """A copy with ``changes`` applied (validated like the constructor)."""

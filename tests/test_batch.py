@@ -15,13 +15,20 @@ import jaxhoist as jh
 CFG = jh.SolverConfig(t_end=2.0, record_every=20)
 
 
-def test_sweep_equals_single_runs_and_chunks(paper_params, paper_profile):
+def test_sweep_equals_single_runs_and_chunks(paper_params, paper_profile, monkeypatch):
     # 14 s: design 4 (xi = 1.5e-3) goes slack at 11.9 s and re-tightens at 12.8 s (impacts,
     # restarts) while the design it is batched with stays tight: per-design branches exercised.
+    from jaxhoist import driver
+
     cfg = CFG.replace(t_end=14.0, record_every=10)
     xs = jnp.array([0.0, 4e-4, 8e-4, 1.2e-3, 1.5e-3])
     devs = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(xs)
+    choose, plans = driver.checkpoint_plan, []
+    monkeypatch.setattr(driver, "checkpoint_plan", lambda *a: plans.append((a, choose(*a))) or plans[-1][1])
+    jax.clear_caches()  # trace the sweep here, whatever ran before in this process
     res = jh.sweep(paper_params, paper_profile, devs, cfg, chunk_size=2)  # 3 chunks, the last one padded
+    # The designs of a sweep nest their checkpoints ("auto"): 1400 records in 37 segments of 38.
+    assert [(a[0], a[1], a[3], plan) for a, plan in plans] == [("auto", 1400, True, (38, 37))], plans
     assert res.tension_bottom.shape == (5, 1401, 2)
     for i in (0, 3, 4):
         one = jh.simulate(paper_params, paper_profile, jh.DriveDeviation.paper(xi=float(xs[i])), cfg)

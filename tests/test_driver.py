@@ -162,6 +162,19 @@ def test_segment_plan_is_constant_time_and_bounded():
     assert time.perf_counter() - t0 < 0.01  # no trial division
 
 
+def test_checkpoint_plan_follows_the_mode_and_the_budget():
+    from jaxhoist.driver import RECORD_CHECKPOINT_BYTES, checkpoint_plan, segment_plan
+
+    n, state = 11200, 1584  # a full descent at record_every = 10, n = 5: 17.7 MB of states
+    assert checkpoint_plan("records", n, state, batched=True) == (n, 1)
+    assert checkpoint_plan("segments", n, state, batched=False) == segment_plan(n) == (106, 106)
+    assert checkpoint_plan("auto", n, state, batched=False) == (n, 1)
+    assert checkpoint_plan("auto", n, state, batched=True) == segment_plan(n)  # a sweep, a chunk
+    fits = RECORD_CHECKPOINT_BYTES // state
+    assert checkpoint_plan("auto", fits, state, batched=False) == (fits, 1)
+    assert checkpoint_plan("auto", fits + 1, state, batched=False) == segment_plan(fits + 1)
+
+
 def test_public_functions_have_docstrings():
     import inspect
 
@@ -282,19 +295,31 @@ def test_split_branch_only_where_a_jump_falls_inside_a_step():
     assert steps_split(jh.TrapezoidalProfile(a_max=16.0 / 16.0005), 1e-3, 112.0)
 
 
-def test_chunked_run_equals_one_call(paper_params, paper_profile):
+def test_chunked_run_equals_one_call(paper_params, paper_profile, monkeypatch):
     # simulate(progress=True) runs equal chunks of one compiled length, the last one only
     # partly used (``count``), and each chunk pads its last checkpoint segment: 233 records in
     # chunks of 12 (19 full, one of 5), segments of 4 records (the last padded). The padded
-    # records must neither advance the state nor reach the result. (Two elements per rope
-    # and 2 ms steps keep the compiled programs small.)
+    # records must neither advance the state nor reach the result. The one call ("auto"
+    # checkpoints) is one segment of all 233 records. (Two elements per rope and 2 ms steps
+    # keep the compiled programs small.)
+    from jaxhoist import driver
     from jaxhoist.driver import segment_plan
 
     cfg = jh.SolverConfig(n_elements=2, dt=2e-3, t_end=0.466, record_every=1, slack="hard")
-    assert segment_plan(12) == (4, 3) and segment_plan(233) == (16, 15)  # both padded
+    assert segment_plan(12) == (4, 3)  # padded
+    plans = []  # what each traced advance chose: (mode, records, batched) -> plan
+
+    choose = driver.checkpoint_plan
+
+    def spy(mode, n, state_bytes, batched):
+        plans.append(((mode, n, batched), choose(mode, n, state_bytes, batched)))
+        return plans[-1][1]
+
+    monkeypatch.setattr(driver, "checkpoint_plan", spy)
     dev = jh.DriveDeviation.paper(0.0015)
     one = jh.simulate(paper_params, paper_profile, dev, cfg)
     chunked = jh.simulate(paper_params, paper_profile, dev, cfg, progress=True)
+    assert plans == [(("auto", 233, False), (233, 1)), (("auto", 12, True), (4, 3))], plans
     assert one.t.shape == chunked.t.shape == (234,)
     np.testing.assert_allclose(np.asarray(chunked.t), np.arange(234) * 2e-3, rtol=0, atol=1e-12)
     for name in ("tension_bottom", "conveyance_acc", "torque_top"):
@@ -307,10 +332,19 @@ def test_chunked_run_equals_one_call(paper_params, paper_profile):
     state, _ = start(paper_params, paper_profile, dev, cfg)
     split = split_needed(paper_profile, cfg)
     part, recs = advance(paper_params, paper_profile, dev, cfg, state, 12, 0, split=split, count=5)
-    whole, _ = advance(paper_params, paper_profile, dev, cfg, state, 5, 0, split=split)
+    # Nested segments both (a chunk always nests; one segment of all records is another loop
+    # structure, equal to ~1e-14 only).
+    nested = cfg.replace(checkpoint="segments")
+    whole, _ = advance(paper_params, paper_profile, dev, nested, state, 5, 0, split=split)
     for a, b in zip(jax.tree_util.tree_leaves(part), jax.tree_util.tree_leaves(whole)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert not np.any(np.asarray(recs.tension_bottom)[5:])  # zeros past ``count``
+    # A chunk forced to one segment ("records") skips its padded records alike.
+    flat = cfg.replace(checkpoint="records")
+    part_flat, recs_flat = advance(paper_params, paper_profile, dev, flat, state, 12, 0, split=split, count=5)
+    for a, b in zip(jax.tree_util.tree_leaves((part_flat, recs_flat)), jax.tree_util.tree_leaves((part, recs))):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-12 * np.abs(np.asarray(b)).max())
+    assert not np.any(np.asarray(recs_flat.tension_bottom)[5:])
     # `simulate` runs the initial state and the run from it as two programs, `run` as one: the
     # same arithmetic. The first program's static key leaves out the run's length and its
     # recording, so that every run length shares it.
@@ -320,7 +354,7 @@ def test_chunked_run_equals_one_call(paper_params, paper_profile):
     for name in ("tension_bottom", "conveyance_acc", "torque_top", "slack"):
         a, b = np.asarray(getattr(single, name)), np.asarray(getattr(one, name))
         np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * np.abs(a).max(), err_msg=name)
-    other = cfg.replace(t_end=2.0, record_every=10, record="mean")
+    other = cfg.replace(t_end=2.0, record_every=10, record="mean", checkpoint="segments")
     assert start_config(other) == start_config(cfg) and hash(start_config(other)) == hash(start_config(cfg))
     assert start_config(cfg.replace(slack="off", temperature=0.1)) == start_config(cfg)
     # ... which is sound only while "off" and "hard" start alike: compiled each under its own key.

@@ -47,6 +47,7 @@ def test_bad_params_name_the_field(field, value, match):
         (dict(record_every=0), "record_every"),
         (dict(t_end=float("inf")), "t_end"),
         (dict(initial="rest"), "initial"),
+        (dict(checkpoint="sqrt"), "checkpoint.*'auto', 'records', 'segments'"),
     ],
 )
 def test_bad_config(kwargs, match):
