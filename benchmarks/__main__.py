@@ -11,6 +11,7 @@ import datetime
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -254,53 +255,57 @@ def _accuracy_plot(acc):
 
 
 _GRAD_SCRIPT = r"""
-import json, resource, sys, time, jax, jax.numpy as jnp, jaxhoist as jh
+import json, resource, statistics, sys, time, jax, jax.numpy as jnp, jaxhoist as jh
 from jaxhoist import metrics
 mode, t_end = sys.argv[1], (None if sys.argv[2] == "None" else float(sys.argv[2]))
-mode, _, checkpoint = mode.partition(":")  # "gradient:segments": reverse mode, nested checkpoints
 P, prof = jh.HoistParams.paper(), jh.TrapezoidalProfile()
-cfg = jh.SolverConfig(t_end=t_end, record_every=10, slack="off", checkpoint=checkpoint or "auto")
-def f(x):
-    dev = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=jnp.stack([0.0 * x, x]))
-    return metrics.tension_imbalance(jh.simulate(P, prof, dev, cfg), smooth=True)
-# d/dx of one input: forward mode carries one tangent through the scan (no checkpoints, no
-# stored steps); reverse mode is the one for many inputs (checkpointed: the forward pass, a recomputation of
-# each record, or two with nested segments, and the backward pass).
-derivative = {"forward": f, "jvp": jax.jacfwd(f), "gradient": jax.grad(f)}[mode]
-fn = jax.jit(derivative)
+def derivative(mode):
+    mode, _, checkpoint = mode.partition(":")  # "gradient:segments": reverse mode, nested checkpoints
+    cfg = jh.SolverConfig(t_end=t_end, record_every=10, slack="off", checkpoint=checkpoint or "auto")
+    def f(x):
+        dev = jh.DriveDeviation(kappa_s=1e-3, lobes=jnp.array([1.0, 2.0]), alpha=0.0, xi=jnp.stack([0.0 * x, x]))
+        return metrics.tension_imbalance(jh.simulate(P, prof, dev, cfg), smooth=True)
+    # d/dx of one input: forward mode carries one tangent through the scan (no checkpoints, no
+    # stored steps); reverse mode is the one for many inputs (checkpointed: the forward pass, a
+    # recomputation of each record, or two with nested segments, and the backward pass).
+    return jax.jit({"forward": f, "jvp": jax.jacfwd(f), "gradient": jax.grad(f)}[mode])
+if mode == "compare":  # every program in this one process, timed in alternation: ratios side by side
+    modes = ("forward", "jvp", "gradient", "gradient:segments")
+    programs = {m: derivative(m).lower(1e-4).compile() for m in modes}
+    for p in programs.values():
+        jax.block_until_ready(p(1e-4))
+    rounds = {m: [] for m in modes}
+    for _ in range(5):
+        for m, p in programs.items():
+            t = time.perf_counter(); jax.block_until_ready(p(1e-4)); rounds[m].append(time.perf_counter() - t)
+    ratios = {m: statistics.median(a / b for a, b in zip(rounds[m], rounds["forward"])) for m in modes}
+    print(json.dumps({"rounds_s": rounds, "median_ratio": ratios}))
+    sys.exit()
 rss = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 start = rss()
-compiled = fn.lower(1e-4).compile()
+compiled = derivative(mode).lower(1e-4).compile()
 after_compile = rss()
 jax.block_until_ready(compiled(1e-4))
 t = time.perf_counter(); jax.block_until_ready(compiled(1e-4)); run = time.perf_counter() - t
 temp = compiled.memory_analysis().temp_size_in_bytes / 2**20
-out = {"run_s": run, "max_rss_MB": rss(), "compile_rss_MB": after_compile - start,
-       "run_rss_MB": rss() - after_compile, "xla_temp_MB": temp}
-if mode != "forward":  # the forward run timed in the same process, after: the ratio side by side
-    fwd = jax.jit(f).lower(1e-4).compile()
-    jax.block_until_ready(fwd(1e-4))
-    pairs = []
-    for _ in range(2):
-        t = time.perf_counter(); jax.block_until_ready(fwd(1e-4)); a = time.perf_counter() - t
-        t = time.perf_counter(); jax.block_until_ready(compiled(1e-4)); b = time.perf_counter() - t
-        pairs.append((a, b))
-    out["side_by_side_s"] = min(pairs, key=lambda p: p[0] + p[1])
-print(json.dumps(out))
+print(json.dumps({"run_s": run, "max_rss_MB": rss(), "compile_rss_MB": after_compile - start,
+                  "run_rss_MB": rss() - after_compile, "xla_temp_MB": temp}))
 """
 
 
 def gradient(t_end):
+    """Memory of each mode in a process of its own; times of all in one process, alternating."""
     out = {}
-    for mode in ("forward", "jvp", "gradient", "gradient:segments"):
+    for mode in ("forward", "jvp", "gradient", "gradient:segments", "compare"):
         proc = subprocess.run(
             [sys.executable, "-c", _GRAD_SCRIPT, mode, str(t_end)], capture_output=True, text=True, check=True
         )
         out[mode] = json.loads(proc.stdout.strip().splitlines()[-1])
+    rounds = out["compare"]["rounds_s"]
     # Reverse mode ("auto" checkpoints) keeps the unprefixed keys.
     for mode, key in (("gradient", ""), ("jvp", "jvp_"), ("gradient:segments", "segments_")):
-        forward_s, derivative_s = out[mode]["side_by_side_s"]
-        out[key + "time_ratio"] = derivative_s / forward_s
+        out[mode]["median_s"] = (statistics.median(rounds["forward"]), statistics.median(rounds[mode]))
+        out[key + "time_ratio"] = out["compare"]["median_ratio"][mode]
         out[key + "extra_rss_MB"] = out[mode]["max_rss_MB"] - out["forward"]["max_rss_MB"]
     out["t_end"] = "full descent (112 s)" if t_end is None else t_end
     return out
@@ -460,8 +465,10 @@ def _md_gradient(res, g):
             )
         ]
     L += [
-        "Each in a fresh process; the time ratio to the forward run side by side in that process, the memory as max "
-        "RSS over the forward run's (compilation included).",
+        "Times: all four programs compiled in one process and run in turn, five rounds; the ratio is the median over "
+        "the rounds of each program's time over the forward run's in the same round (medians of the times in "
+        "brackets). Memory: each program in a fresh process of its own, as max RSS over the forward run's "
+        "(compilation included).",
         "",
         "| mode | time / forward | peak RSS over forward | compilation RSS | the run adds | XLA buffers of the run |",
         "|---|---|---|---|---|---|",
@@ -475,8 +482,8 @@ def _md_gradient(res, g):
     for label, mode, key in modes:
         d = g[mode]
         L += [
-            f"| {label} | **{g[key + 'time_ratio']:.2f}x** ({d['side_by_side_s'][1]:.1f} s vs "
-            f"{d['side_by_side_s'][0]:.1f} s) | **+{g[key + 'extra_rss_MB']:.0f} MB** | "
+            f"| {label} | **{g[key + 'time_ratio']:.2f}x** ({d['median_s'][1]:.1f} s vs "
+            f"{d['median_s'][0]:.1f} s) | **+{g[key + 'extra_rss_MB']:.0f} MB** | "
             f"{d.get('compile_rss_MB', float('nan')):.0f} MB | {d.get('run_rss_MB', float('nan')):.0f} MB | "
             f"{d.get('xla_temp_MB', float('nan')):.1f} MB |"
         ]
