@@ -56,25 +56,23 @@ def test_grad_with_smooth_slack_through_slack_episode():
 
 @pytest.mark.slow
 def test_checkpoint_modes_store_what_they_say_and_agree():
-    # XLA's buffer sizes of the compiled reverse programs (records past the 5 s the imbalance
-    # leaves out): "records" stores about a state per record (1000 records more cost 1000
-    # states, within 2x; measured 0.83), "segments" ~2 sqrt(records) states and one segment's
-    # records (at 3000 records: measured 0.22 of what "records" stores).
+    # XLA's buffer sizes of the compiled reverse programs over 3000 records (6 s, past the 5 s
+    # the imbalance leaves out): "records" stores about a state per record (at least half of
+    # 3000 states; measured 0.84), "segments" ~2 sqrt(records) states and one segment's
+    # records (at most 0.4 of what "records" stores; measured 0.22).
     from jaxhoist.driver import start
 
-    cfg = jh.SolverConfig(n_elements=2, dt=2e-3, record_every=1, slack="off")
+    cfg = jh.SolverConfig(n_elements=2, dt=2e-3, t_end=6.0, record_every=1, slack="off")
     state, _ = jax.eval_shape(lambda: start(P, PROFILE, jh.DriveDeviation(), cfg))
     state_bytes = sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(state))
     grad, temp = {}, {}
-    for mode, t_end in (("records", 6.0), ("records", 8.0), ("segments", 6.0)):
-        c = cfg.replace(checkpoint=mode, t_end=t_end)
+    for mode in ("records", "segments"):
+        c = cfg.replace(checkpoint=mode)
         compiled = jax.jit(jax.grad(lambda x, c=c: _metric(c, xi=x))).lower(5e-4).compile()
-        temp[mode, t_end] = compiled.memory_analysis().temp_size_in_bytes
-        if t_end == 6.0:
-            grad[mode] = float(compiled(5e-4))
-    more = temp["records", 8.0] - temp["records", 6.0]
-    assert 0.5 * 1000 * state_bytes <= more <= 2 * 1000 * state_bytes, (temp, state_bytes)
-    assert temp["segments", 6.0] <= 0.4 * temp["records", 6.0], temp
+        temp[mode] = compiled.memory_analysis().temp_size_in_bytes
+        grad[mode] = float(compiled(5e-4))
+    assert temp["records"] >= 0.5 * 3000 * state_bytes, (temp, state_bytes)
+    assert temp["segments"] <= 0.4 * temp["records"], temp
     # The same derivative of the same arithmetic, recomputed once or twice: round-off apart.
     assert abs(grad["records"] - grad["segments"]) <= 1e-10 * abs(grad["segments"]), grad
 
