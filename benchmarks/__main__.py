@@ -493,7 +493,7 @@ def _md_gradient(res, g):
         "use: one tangent rides along the scan, nothing is stored or recomputed. Reverse mode costs the same for any "
         "number of inputs, and pays for it with recomputation and a program about three times the forward's to "
         'compile (most of its memory is compilation). With `checkpoint="auto"` a run whose states fit in '
-        "`jaxhoist.driver.RECORD_CHECKPOINT_BYTES` (32 MiB; a full descent counts 18 MB of states, XLA keeps 14 MB) recomputes each record "
+        "`jaxhoist.checkpoints.RECORD_CHECKPOINT_BYTES` (32 MiB; a full descent counts 18 MB of states, XLA keeps 14 MB) recomputes each record "
         "once; nested segments (any record count, O(sqrt(records)) states) recompute each record twice.",
     ]
     return L

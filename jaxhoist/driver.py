@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._pytree import is_concrete
+from .checkpoints import checkpoint_plan, tree_bytes
 from .deviation import DriveDeviation
 from .frames import plans, prepare, steps_split
 from .params import HoistParams
@@ -31,37 +32,6 @@ PLAN_GROUP_MAX = 50
 def plan_group(every: int) -> int:
     """Steps planned together within a record of ``every`` steps (a divisor of ``every``)."""
     return max(g for g in range(1, min(every, PLAN_GROUP_MAX) + 1) if every % g == 0)
-
-
-def segment_plan(n: int) -> tuple[int, int]:
-    """Checkpoint segments for ``n`` records: ``(length, segments)``.
-
-    ``length = ceil(sqrt(n))`` records per segment and ``ceil(n / length)`` segments, the last
-    one padded with skipped records (fewer than ``length``): reverse-mode memory ~ 2 sqrt(n)
-    states for any ``n`` (O(1) plan), and one compiled copy of the segment (a shorter last
-    segment would be a second copy of the whole step program, and of its compile time).
-    """
-    seg = max(1, math.isqrt(n - 1) + 1) if n > 1 else 1
-    return seg, -(-n // seg)
-
-
-#: Reverse mode stores the state at every record (`SolverConfig.checkpoint` "auto") while one
-#: design's states take at most this many bytes [B]: a full descent (11 200 records of 1.6 kB at
-#: n = 5: 18 MB, of which XLA keeps 14 MB) then recomputes each record once instead of twice.
-RECORD_CHECKPOINT_BYTES = 32 * 2**20
-
-
-def checkpoint_plan(mode: str, n: int, state_bytes: int, batched: bool) -> tuple[int, int]:
-    """Checkpoint segments ``(length, segments)`` for ``n`` records under `SolverConfig.checkpoint`.
-
-    "records": one segment of all ``n`` (no checkpoint of its own: reverse mode stores the
-    state at each record); "segments": `segment_plan`; "auto": "records" when ``n`` states of
-    ``state_bytes`` fit in `RECORD_CHECKPOINT_BYTES` and the run is not ``batched`` (one design
-    of a sweep, or one chunk of a run), "segments" otherwise.
-    """
-    if mode == "auto":
-        mode = "records" if not batched and n * state_bytes <= RECORD_CHECKPOINT_BYTES else "segments"
-    return (n, 1) if mode == "records" else segment_plan(n)
 
 
 def start_impl(params, profile, dev, cfg: SolverConfig):
@@ -117,7 +87,7 @@ def advance_impl(
 
     Checkpointed scans over records of ``record_every`` steps, whose time-dependent matrices and
     factorisations are computed ahead, vectorised over the steps (`plan_group`); the records
-    in segments (`checkpoint_plan`: one segment of all records, or nested segments of
+    in segments (`jaxhoist.checkpoints.checkpoint_plan`: one segment of all records, or nested segments of
     ~sqrt(n_records)). Forward runs compute the same values either way (to round-off);
     reverse-mode differentiation stores only the states at segment and record boundaries and
     recomputes the steps in between. The step
@@ -174,8 +144,8 @@ def advance_impl(
         s = steps(s, r)
         return s, sample(params, profile, dev, cfg, ctx, s, ((r + 1) * every) * cfg.dt)
 
-    state_bytes = sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(state))
-    seg, n_seg = checkpoint_plan(cfg.checkpoint, n_records, state_bytes, batch_axis is not None or count is not None)
+    batched = batch_axis is not None or count is not None
+    seg, n_seg = checkpoint_plan(cfg.checkpoint, n_records, tree_bytes(state), batched)
     first = jnp.asarray(first, dtype=jnp.int64)
     index = first + jnp.arange(n_seg * seg, dtype=jnp.int64)
     padded = n_seg * seg != n_records or count is not None

@@ -69,7 +69,7 @@ class SolverConfig:
             recomputed once on the way back; "segments": nested segments of ~sqrt(records)
             records, ~2 sqrt(records) states for any record count, each record recomputed
             twice (about one forward run more); "auto" (the default): "records" when one
-            design's states take at most `jaxhoist.driver.RECORD_CHECKPOINT_BYTES` and the run
+            design's states take at most `jaxhoist.checkpoints.RECORD_CHECKPOINT_BYTES` and the run
             is neither one design of a `jaxhoist.sweep` nor chunked, "segments" otherwise.
             Under your own ``vmap`` of ``jax.grad``, "records" stores that much per design:
             choose "segments" for large batches.

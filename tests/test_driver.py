@@ -148,33 +148,6 @@ def test_gradient_of_a_diverged_or_nan_run_is_nan(paper_params, paper_profile):
     assert np.isnan(float(g(jnp.nan)))
 
 
-def test_segment_plan_is_constant_time_and_bounded():
-    import time
-
-    from jaxhoist.driver import segment_plan
-
-    for n in (1, 2, 3, 7, 97, 10007, 2**31 - 1, 10**15 + 37):  # primes included
-        seg, segments = segment_plan(n)
-        assert seg * (segments - 1) < n <= seg * segments  # padding of the last: < seg records
-        assert seg == 1 or (seg - 1) ** 2 < n <= seg**2  # ceil(sqrt(n)): O(sqrt n) stored states
-    t0 = time.perf_counter()
-    segment_plan(10**18 + 9)
-    assert time.perf_counter() - t0 < 0.01  # no trial division
-
-
-def test_checkpoint_plan_follows_the_mode_and_the_budget():
-    from jaxhoist.driver import RECORD_CHECKPOINT_BYTES, checkpoint_plan, segment_plan
-
-    n, state = 11200, 1584  # a full descent at record_every = 10, n = 5: 17.7 MB of states
-    assert checkpoint_plan("records", n, state, batched=True) == (n, 1)
-    assert checkpoint_plan("segments", n, state, batched=False) == segment_plan(n) == (106, 106)
-    assert checkpoint_plan("auto", n, state, batched=False) == (n, 1)
-    assert checkpoint_plan("auto", n, state, batched=True) == segment_plan(n)  # a sweep, a chunk
-    fits = RECORD_CHECKPOINT_BYTES // state
-    assert checkpoint_plan("auto", fits, state, batched=False) == (fits, 1)
-    assert checkpoint_plan("auto", fits + 1, state, batched=False) == segment_plan(fits + 1)
-
-
 def test_public_functions_have_docstrings():
     import inspect
 
@@ -183,6 +156,7 @@ def test_public_functions_have_docstrings():
     missing = []
     for modname in (
         "driver",
+        "checkpoints",
         "stepping",
         "contact",
         "recording",
@@ -303,7 +277,7 @@ def test_chunked_run_equals_one_call(paper_params, paper_profile, monkeypatch):
     # checkpoints) is one segment of all 233 records. (Two elements per rope and 2 ms steps
     # keep the compiled programs small.)
     from jaxhoist import driver
-    from jaxhoist.driver import segment_plan
+    from jaxhoist.checkpoints import segment_plan
 
     cfg = jh.SolverConfig(n_elements=2, dt=2e-3, t_end=0.466, record_every=1, slack="hard")
     assert segment_plan(12) == (4, 3)  # padded
