@@ -25,11 +25,10 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .assembly import Blocks
 from .constraints import ConstraintRows
-from .thomas import THOMAS_MAX, ThomasFactor, thomas_factor, thomas_solve
+from .thomas import THOMAS_MAX, ThomasFactor, thomas_end_response, thomas_factor, thomas_solve
 from .tridiagonal import (
     CyclicFactor,
     block_tridiagonal_solve,
@@ -37,6 +36,7 @@ from .tridiagonal import (
     cyclic_solve,
     gauss_jordan,
     solve_pivoted,
+    unrolled_sum,
 )
 
 __all__ = [
@@ -173,8 +173,11 @@ def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
         inv = normal(_apply(cf, eye, unroll).reshape(4 * n, 4 * n, F), 2)  # (..., k, 4n, 4n)
         Z = inv[..., 4 * n - 2 :].reshape(inv.shape[:-2] + (n, 4, 2))
         return KKTFactor(None, inv, Z, T0, R0, A.conv)
-    unit = jnp.zeros((n, 4, 2, F), D.dtype).at[n - 1, 2:].set(jnp.eye(2)[:, :, None])
-    Z = normal(_apply(cf, unit, unroll), 3)
+    if thomas:  # the back substitution alone (the unit loads' forward sweep is zero)
+        Z = normal(thomas_end_response(cf, unroll), 3)
+    else:
+        unit = jnp.zeros((n, 4, 2, F), D.dtype).at[n - 1, 2:].set(jnp.eye(2)[:, :, None])
+        Z = normal(_apply(cf, unit, unroll), 3)
 
     def stored(x):  # (entries..., F) -> (..., entries..., k): leading axes in front (sliceable), ropes minor
         x = x.reshape(x.shape[:-1] + lead + (k,))
@@ -242,7 +245,7 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
     xt = jnp.stack([r[:k], r[k : 2 * k]], axis=1)  # prescribed top values (u, theta), (k, 2)
     nodal = jnp.stack([rr[:, :N], rr[:, N:]], axis=-1)  # (k, N, 2): node-major (u, theta)
     b = nodal[:, 1:].reshape(k, n, 4)
-    b = b.at[:, 0].add(-jnp.sum(fac.T0 * xt[:, None, :], -1))  # the top node's columns, moved right
+    b = b.at[:, 0].add(-unrolled_sum(fac.T0 * xt[:, None, :], -1))  # the top node's columns, moved right
     y = _rope_solve(fac, b)  # (k, n, 4)
     bnd = y[:, n - 1, 2:]  # (k, 2) lower-end values under the load alone
     S = fac.Z[:, n - 1, 2:, :]  # (k, 2, 2) lower-end response to unit end forces
@@ -251,10 +254,11 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
     wi, ci, ri = (jnp.stack([x[2 * k : 3 * k], x[3 * k : 4 * k]], axis=1) for x in (w, c, r))
     blend = wi[:, :, None] * S + jnp.eye(2) * ((1.0 - wi) * ci)[:, :, None]  # (k, 2, 2)
     Pw = _inverse2(blend) * wi[:, None, :]  # blend^-1 W
-    PH = jnp.sum(Pw[:, :, :, None] * H[:, None, :, :], axis=2)  # (k, 2, m)
-    Pg = jnp.sum(Pw * (ri - bnd)[:, None, :], axis=2)  # (k, 2)
-    schur = fac.small + jnp.sum(H[:, :, :, None] * PH[:, :, None, :], axis=(0, 1))  # (m, m)
-    rhs_s = rc + jnp.sum(H * Pg[:, :, None], axis=(0, 1))
+    # Small contractions as adds (`jaxhoist.tridiagonal.unrolled_sum`: no library call per step).
+    PH = unrolled_sum(Pw[:, :, :, None] * H[:, None, :, :], 2)  # (k, 2, m)
+    Pg = unrolled_sum(Pw * (ri - bnd)[:, None, :], 2)  # (k, 2)
+    schur = fac.small + unrolled_sum(H[:, :, :, None] * PH[:, :, None, :], (0, 1))  # (m, m)
+    rhs_s = rc + unrolled_sum(H * Pg[:, :, None], (0, 1))
     e = G.shape[0] - 4 * k
     if e:
         Ge, we, ce, be = G[4 * k :, k * P :], w[4 * k :], c[4 * k :], r[4 * k :]
@@ -270,18 +274,14 @@ def solve_factored(fac: KKTFactor, rhs_dyn, rows: ConstraintRows):
         xs, lam_extra = z[:m], z[m:]
     else:
         xs, lam_extra = gauss_jordan(schur, rhs_s[:, None])[:, 0], jnp.zeros((0,), rhs_dyn.dtype)
-    mu = Pg - jnp.sum(PH * xs, axis=2)  # (k, 2)
-    xf = (y + jnp.sum(fac.Z * mu[:, None, None, :], axis=3)).reshape(k, 2 * n, 2)
+    mu = Pg - unrolled_sum(PH * xs, 2)  # (k, 2)
+    xf = (y + unrolled_sum(fac.Z * mu[:, None, None, :], 3)).reshape(k, 2 * n, 2)
     nodes = jnp.concatenate([xt[:, None, :], xf], axis=1)  # (k, N, 2)
     xr = jnp.concatenate([nodes[..., 0], nodes[..., 1]], axis=1)
     # Reactions: the top node's rows of element 0 times its nodes, minus the load there.
-    lam_top = jnp.sum(fac.R0 * nodes[:, None, :3].reshape(k, 1, 6), axis=2) - nodal[:, 0]  # (k, 2)
+    lam_top = unrolled_sum(fac.R0 * nodes[:, None, :3].reshape(k, 1, 6), 2) - nodal[:, 0]  # (k, 2)
     lam = jnp.concatenate([lam_top[:, 0], lam_top[:, 1], mu[:, 0], mu[:, 1], lam_extra])
     return jnp.concatenate([xr.reshape(-1), xs]), lam
-
-
-# Element DOFs (u_a, u_b, u_c, theta_a, theta_b, theta_c) in node-major order (u_a, theta_a, ...).
-_NODE_MAJOR = np.array([0, 3, 1, 4, 2, 5])
 
 
 def _rope_blocks(E):
@@ -289,14 +289,16 @@ def _rope_blocks(E):
     ``(n, 4, 4, ...)``, T0 ``(4, 2, ...)``, R0 ``(2, 6, ...)`` (the batch axes minor)."""
     n = E.shape[-3]
     batch = E.shape[:-3]
-    e = E[..., _NODE_MAJOR, :][..., _NODE_MAJOR].reshape(batch + (n, 3, 2, 3, 2))  # [node a, dof, node b, dof]
-    e = jnp.moveaxis(e, tuple(range(len(batch))), tuple(range(-len(batch), 0)))  # (n, 3, 2, 3, 2, *batch)
-    nb = ((0, 0),) * len(batch)
+    # Rows and columns (dof, node) -> (node, dof): node-major, the batch axes minor, in one
+    # transpose (a static gather is many times slower on XLA's CPU backend).
+    nb = len(batch)
+    e = jnp.transpose(E.reshape(batch + (n, 2, 3, 2, 3)), (nb, nb + 2, nb + 1, nb + 4, nb + 3, *range(nb)))
+    keep = ((0, 0),) * nb  # no padding of the batch axes
     own = e[:, 1:, :, 1:, :].reshape((n, 4, 4) + batch)
     # Element j >= 1 also contributes its first node (2j, the second node of block j-1).
-    corner = jnp.pad(e[1:, 0, :, 0, :], ((0, 1), (2, 0), (2, 0)) + nb)
-    upper = jnp.pad(e[1:, 0, :, 1:, :].reshape((n - 1, 2, 4) + batch), ((0, 1), (2, 0), (0, 0)) + nb)
-    lower = jnp.pad(e[1:, 1:, :, 0, :].reshape((n - 1, 4, 2) + batch), ((1, 0), (0, 0), (2, 0)) + nb)
+    corner = jnp.pad(e[1:, 0, :, 0, :], ((0, 1), (2, 0), (2, 0)) + keep)
+    upper = jnp.pad(e[1:, 0, :, 1:, :].reshape((n - 1, 2, 4) + batch), ((0, 1), (2, 0), (0, 0)) + keep)
+    lower = jnp.pad(e[1:, 1:, :, 0, :].reshape((n - 1, 4, 2) + batch), ((1, 0), (0, 0), (2, 0)) + keep)
     T0 = e[0, 1:, :, 0, :].reshape((4, 2) + batch)
     R0 = e[0, 0, :, :, :].reshape((2, 6) + batch)
     return lower, own + corner, upper, T0, R0

@@ -136,6 +136,30 @@ def thomas_factor(L, D, U, unroll: bool = False) -> ThomasFactor:
     return ThomasFactor(jnp.stack(Sinv), jnp.stack(W), L)
 
 
+def thomas_end_response(factor: ThomasFactor, unroll: bool = False):
+    """The solution for unit loads on the last two unknowns: ``(m, 4, 2, *batch)``.
+
+    Column c is ``T^-1 e_c`` with e_c the unit vector of entry 2 + c of the last block (a
+    rope's lower-end u and theta). Its forward sweep is zero up to the last block, so only
+    the back substitution remains: ``x_{m-1} = S_{m-1}^-1[:, 2:]``, ``x_j = -W_j x_{j+1}``;
+    `thomas_solve` of those unit loads gives the same numbers for about twice the work.
+    """
+    m = factor.Sinv.shape[0]
+    if not unroll:
+
+        def back(x_next, Wj):
+            x = -mm(Wj, x_next)
+            return x, x
+
+        last = factor.Sinv[m - 1][:, 2:]
+        rest = jax.lax.scan(back, last, factor.W[:-1], reverse=True)[1]
+        return jnp.concatenate([rest, last[None]])
+    x = [factor.Sinv[m - 1][:, 2:]]
+    for j in range(m - 2, -1, -1):
+        x.append(-mm(factor.W[j], x[-1], unroll))
+    return jnp.stack(x[::-1])
+
+
 def thomas_solve(factor: ThomasFactor, B, unroll: bool = False):
     """Solve with a `thomas_factor`: ``B`` ``(m, 4, r, *batch)`` -> X of the same shape.
 

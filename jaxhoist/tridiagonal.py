@@ -16,6 +16,8 @@ that share parameters), and one factorisation serves any number of right-hand si
 
 from __future__ import annotations
 
+import functools
+import operator
 import os
 from typing import NamedTuple
 
@@ -39,6 +41,22 @@ def mm(a, b, unroll: bool = False):
     for q in range(1, a.shape[1]):
         out = out + a[:, q, None] * b[None, q]
     return out
+
+
+def unrolled_sum(x, axis):
+    """``jnp.sum(x, axis)`` over short, static axes (an int or a tuple) as a chain of adds.
+
+    XLA's CPU backend hands small multiply-reduce patterns to a library (YNNPACK) call that,
+    under ``vmap``, costs 20-100 us per call however few the flops; added up slice by slice
+    they stay one fused loop. For the per-step contractions of the structured solve over a
+    rope's 2 end DOFs, 4 block entries or k ropes (measured: a 256-design deviation sweep
+    1.3-1.5x faster, benchmarks/RESULTS.md).
+    """
+    axes = sorted({a % x.ndim for a in ((axis,) if isinstance(axis, int) else axis)}, reverse=True)
+    for a in axes:
+        parts = [jax.lax.index_in_dim(x, i, a, keepdims=False) for i in range(x.shape[a])]
+        x = functools.reduce(operator.add, parts)
+    return x
 
 
 def mm_blocks(a, b, unroll: bool = False):

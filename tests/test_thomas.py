@@ -9,7 +9,7 @@ import jaxhoist as jh
 from jaxhoist import constraints as cons
 from jaxhoist import kkt
 from jaxhoist.assembly import Layout, assemble, combine
-from jaxhoist.thomas import inverse4, thomas_factor, thomas_solve
+from jaxhoist.thomas import inverse4, thomas_end_response, thomas_factor, thomas_solve
 
 
 def _entries_major(x):
@@ -24,16 +24,14 @@ def test_inverse4_against_numpy():
     np.testing.assert_allclose(inv, np.linalg.inv(A), rtol=1e-12, atol=1e-14)
 
 
-@pytest.mark.parametrize("m", [1, 2, 3, 5, 8, 13])
-@pytest.mark.parametrize("unroll", [False, True])
-def test_thomas_solve_against_dense(m, unroll):
-    rng = np.random.default_rng(m)
-    batch, s, r = 3, 4, 2
+def _random_chain(m, seed, batch=3, s=4):
+    """A diagonally dominant block-tridiagonal chain: L, D, U ``(batch, m, s, s)`` and its
+    dense matrix ``(batch, m s, m s)``."""
+    rng = np.random.default_rng(seed)
     D = rng.normal(size=(batch, m, s, s)) + 8 * np.eye(s)
     L, U = rng.normal(size=(batch, m, s, s)), rng.normal(size=(batch, m, s, s))
     L[:, 0] = 0
     U[:, -1] = 0
-    B = rng.normal(size=(batch, m, s, r))
     dense = np.zeros((batch, m * s, m * s))
     for j in range(m):
         dense[:, j * s : (j + 1) * s, j * s : (j + 1) * s] = D[:, j]
@@ -41,10 +39,29 @@ def test_thomas_solve_against_dense(m, unroll):
             dense[:, j * s : (j + 1) * s, (j - 1) * s : j * s] = L[:, j]
         if j < m - 1:
             dense[:, j * s : (j + 1) * s, (j + 1) * s : (j + 2) * s] = U[:, j]
+    return L, D, U, dense
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 5, 8, 13])
+@pytest.mark.parametrize("unroll", [False, True])
+def test_thomas_solve_against_dense(m, unroll):
+    L, D, U, dense = _random_chain(m, m)
+    batch, r = 3, 2
+    B = np.random.default_rng(100 + m).normal(size=(batch, m, 4, r))
     fac = thomas_factor(*(_entries_major(a) for a in (L, D, U)), unroll=unroll)
     X = np.moveaxis(np.asarray(thomas_solve(fac, _entries_major(B), unroll)), -1, 0)
-    ref = np.linalg.solve(dense, B.reshape(batch, m * s, r)).reshape(batch, m, s, r)
+    ref = np.linalg.solve(dense, B.reshape(batch, m * 4, r)).reshape(batch, m, 4, r)
     np.testing.assert_allclose(X, ref, rtol=1e-12, atol=1e-13)
+
+
+@pytest.mark.parametrize("m", [1, 2, 5, 13])
+@pytest.mark.parametrize("unroll", [False, True])
+def test_thomas_end_response_is_the_last_columns_of_the_inverse(m, unroll):
+    L, D, U, dense = _random_chain(m, 7 * m)
+    fac = thomas_factor(*(_entries_major(a) for a in (L, D, U)), unroll=unroll)
+    Z = np.moveaxis(np.asarray(thomas_end_response(fac, unroll)), -1, 0)  # (batch, m, 4, 2)
+    ref = np.linalg.inv(dense)[:, :, -2:].reshape(3, m, 4, 2)
+    np.testing.assert_allclose(Z, ref, rtol=1e-12, atol=1e-13)
 
 
 def test_kkt_factor_thomas_and_cyclic_agree(monkeypatch):
