@@ -9,6 +9,7 @@ import jaxhoist as jh
 from jaxhoist import constraints as cons
 from jaxhoist import kkt
 from jaxhoist.assembly import Layout, assemble, combine
+from jaxhoist.tridiagonal import unrolled_sum
 
 # Jitted: eager dispatch of the many small ops of the structured solve is slow.
 SOLVE = jax.jit(lambda A, rhs, G, w, comp, b: kkt.solve_kkt(A, rhs, cons.ConstraintRows(G, b, w, comp)))
@@ -111,3 +112,10 @@ def test_block_tridiagonal_solve_against_dense(m):
     X = kkt.block_tridiagonal_solve(*(jnp.asarray(a) for a in (L, D, U, B)))
     ref = np.linalg.solve(dense, B.reshape(m * s, r)).reshape(m, s, r)
     np.testing.assert_allclose(np.asarray(X), ref, rtol=1e-12, atol=1e-13)
+
+
+@pytest.mark.parametrize("axis", [0, 2, -1, (0, 1), (1, -1)])
+def test_unrolled_sum_equals_the_reduction(axis):
+    x = np.random.default_rng(3).normal(size=(2, 3, 4))
+    got = np.asarray(unrolled_sum(jnp.asarray(x), axis))
+    np.testing.assert_allclose(got, x.sum(axis=axis), rtol=1e-14, atol=1e-15)
