@@ -173,7 +173,7 @@ def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
         inv = normal(_apply(cf, eye, unroll).reshape(4 * n, 4 * n, F), 2)  # (..., k, 4n, 4n)
         Z = inv[..., 4 * n - 2 :].reshape(inv.shape[:-2] + (n, 4, 2))
         return KKTFactor(None, inv, Z, T0, R0, A.conv)
-    if thomas:  # the back substitution alone (the unit loads' forward sweep is zero)
+    if isinstance(cf, ThomasFactor):  # the back substitution alone (the unit loads' forward sweep is zero)
         Z = normal(thomas_end_response(cf, unroll), 3)
     else:
         unit = jnp.zeros((n, 4, 2, F), D.dtype).at[n - 1, 2:].set(jnp.eye(2)[:, :, None])
