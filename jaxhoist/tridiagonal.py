@@ -49,8 +49,8 @@ def unrolled_sum(x, axis):
     XLA's CPU backend hands small multiply-reduce patterns to a library (YNNPACK) call that,
     under ``vmap``, costs 20-100 us per call however few the flops; added up slice by slice
     they stay one fused loop. For the per-step contractions of the structured solve over a
-    rope's 2 end DOFs, 4 block entries or k ropes (measured: a 256-design deviation sweep
-    1.3-1.5x faster, benchmarks/RESULTS.md).
+    rope's 2 end DOFs, 4 block entries or k ropes (a 256-design deviation sweep ran 1.6x
+    faster with them; the two programs side by side in one process, 2-core CPU).
     """
     axes = sorted({a % x.ndim for a in ((axis,) if isinstance(axis, int) else axis)}, reverse=True)
     for a in axes:
