@@ -87,11 +87,11 @@ def advance_impl(
 
     Checkpointed scans over records of ``record_every`` steps, whose time-dependent matrices and
     factorisations are computed ahead, vectorised over the steps (`plan_group`); the records
-    in segments (`jaxhoist.checkpoints.checkpoint_plan`: one segment of all records, or nested segments of
-    ~sqrt(n_records)). Forward runs compute the same values either way (to round-off);
+    in segments (`jaxhoist.checkpoints.checkpoint_plan`: one segment of all records, or
+    nested segments of ~sqrt(n_records)). Forward runs compute the same values either way (to round-off);
     reverse-mode differentiation stores only the states at segment and record boundaries and
-    recomputes the steps in between. The step
-    index is scanned over (not carried), so time stays unbatched under ``vmap``.
+    recomputes the steps in between. The step index is scanned over (not carried), so time
+    stays unbatched under ``vmap``.
     ``batch_axis``: the vmap axis name when this is one design of a batch (see
     `jaxhoist.frames.any_design`); ``shared``: the designs of that batch share the parameters
     (see `jaxhoist.frames.Context`); ``split``: some step may contain a jump of a(t)
