@@ -19,6 +19,7 @@ from . import deviation as deviation_module
 from . import equaliser as equaliser_module
 from . import limits
 from . import params as params_module
+from .compilation import jit_quick
 from .deviation import DriveDeviation
 from .driver import advance_impl, check_inputs, finish_impl, n_records, split_needed, start_config, start_impl
 from .params import OPTIONAL_FIELDS, ROPE_FIELDS, SCALAR_FIELDS, HoistParams
@@ -141,13 +142,14 @@ def batch_start(config, p_tree, p_leaves, d_tree, d_leaves, devices) -> Callable
     `jaxhoist.driver.start_config` and batch layout (shared by every run length)."""
     in_axes = (jax.tree_util.tree_unflatten(p_tree, p_leaves), None, jax.tree_util.tree_unflatten(d_tree, d_leaves))
     fn = jax.vmap(lambda p, prof, d: start_impl(p, prof, d, config), in_axes=in_axes)
-    return jax.jit(on_devices(fn, devices, in_axes))
+    return jit_quick(on_devices(fn, devices, in_axes))  # runs once per chunk (jaxhoist.compilation)
 
 
 @functools.lru_cache(maxsize=32)
-def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, split=True) -> BatchProgram:
-    """One compiled, vmapped simulation per (config, length, batch layout, devices): reused
-    across chunks and across calls (no re-tracing)."""
+def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, split=True, options=()) -> BatchProgram:
+    """One compiled, vmapped simulation per (config, length, batch layout, devices, XLA
+    ``options`` of the run's program as ``(name, value)`` pairs): reused across chunks and
+    across calls (no re-tracing)."""
     p_axes = jax.tree_util.tree_unflatten(p_tree, p_leaves)
     d_axes = jax.tree_util.tree_unflatten(d_tree, d_leaves)
     # A named axis lets the rare branches (restarts, impacts) stay branches under vmap. With
@@ -161,7 +163,7 @@ def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, s
     in_axes = (p_axes, None, d_axes, 0, 0)
     fn = jax.vmap(rest, in_axes=in_axes, axis_name=AXIS)
     start = batch_start(start_config(config), p_tree, p_leaves, d_tree, d_leaves, devices)
-    return BatchProgram(start, jax.jit(on_devices(fn, devices, in_axes)))
+    return BatchProgram(start, jax.jit(on_devices(fn, devices, in_axes), compiler_options=dict(options)))
 
 
 class Plan(NamedTuple):
@@ -176,7 +178,20 @@ class Plan(NamedTuple):
     shard: Callable
 
 
-def plan(params, profile, deviations, config, devices, chunk_size) -> Plan:
+def compile_options(options) -> tuple:
+    """``options`` (a dict of XLA option names and bool, int, float or str values, or None) as
+    sorted ``(name, value)`` pairs (hashable); TypeError for anything else."""
+    if options is None:
+        return ()
+    ok = isinstance(options, dict) and all(
+        isinstance(k, str) and isinstance(v, (bool, int, float, str)) for k, v in options.items()
+    )
+    if not ok:
+        raise TypeError(f"compiler_options = {options!r} must be None or a dict of XLA option names and values")
+    return tuple(sorted(options.items()))
+
+
+def plan(params, profile, deviations, config, devices, chunk_size, compiler_options=None) -> Plan:
     """Validate a batch (see `sweep`) and choose its chunk program (ValueError on bad input)."""
     p_axes, d_axes, B = batch_axes(params, deviations)
     params_module.check_values(params)
@@ -197,7 +212,8 @@ def plan(params, profile, deviations, config, devices, chunk_size) -> Plan:
     p_leaves, p_tree = jax.tree_util.tree_flatten(p_axes, is_leaf=is_none)
     d_leaves, d_tree = jax.tree_util.tree_flatten(d_axes, is_leaf=is_none)
     layout = (p_tree, tuple(p_leaves), d_tree, tuple(d_leaves))
-    program = compiled_batch(config, n_rec, *layout, devices, split_needed(profile, config))
+    options = compile_options(compiler_options)
+    program = compiled_batch(config, n_rec, *layout, devices, split_needed(profile, config), options)
     return Plan(program, chunk, p_axes, d_axes, B, placer(devices))
 
 
@@ -215,6 +231,7 @@ def compile_ahead(
     config: SolverConfig = SolverConfig(),  # noqa: B008  (frozen, hashable default)
     devices=None,
     chunk_size: int | None = None,
+    compiler_options: dict | None = None,
 ) -> concurrent.futures.Future:
     """Compile the programs that a `sweep` of these inputs runs, in a background thread.
 
@@ -224,14 +241,14 @@ def compile_ahead(
     the profile's kind), not the values: a later `sweep` of inputs laid out the same way runs
     without compiling, and one that starts while this compilation is in flight waits for it.
     Use it to compile while something else runs (e.g. the next study's sweep while this
-    one's results are analysed). The inputs are validated now, as `sweep` validates them
-    (ValueError).
+    one's results are analysed). The arguments are `sweep`'s, validated now as `sweep`
+    validates them (ValueError).
 
     Returns:
         A `concurrent.futures.Future` that completes (result None) when the program is
         compiled; a compilation error is its exception (and the `sweep` raises it too).
     """
-    pl = plan(params, profile, deviations, config, devices, chunk_size)
+    pl = plan(params, profile, deviations, config, devices, chunk_size, compiler_options)
     pending = pl.program.pending
     if pending is not None and not (pending.done() and pending.exception() is not None):
         return pending  # compiled, or in flight (a failed compilation is tried again)
@@ -258,6 +275,7 @@ def sweep(
     devices=None,
     chunk_size: int | None = None,
     progress: bool = False,
+    compiler_options: dict | None = None,
 ) -> Result:
     """Simulate a batch of designs.
 
@@ -283,11 +301,15 @@ def sweep(
         chunk_size: Designs per compiled call (rounded up to a multiple of the device count);
             default `jaxhoist.placement.CHUNK_PER_DEVICE` (32) per device. It bounds the memory of a call.
         progress: Print a progress line to stderr.
+        compiler_options: XLA options of the run's program (``jax.jit``'s; None: XLA's
+            defaults), e.g. `jaxhoist.compilation.quick_options` for a sweep that runs about as
+            long as it compiles (see `jaxhoist.compilation`). The initial states' program
+            always takes those.
 
     Returns:
         A `jaxhoist.Result` with a leading batch axis ``(B, ...)`` on every field.
     """
-    pl = plan(params, profile, deviations, config, devices, chunk_size)
+    pl = plan(params, profile, deviations, config, devices, chunk_size, compiler_options)
     B, chunk = pl.size, pl.chunk
     parts = []
     with Progress("sweep", B, enabled=progress) as bar:

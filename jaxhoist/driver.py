@@ -10,6 +10,7 @@ import numpy as np
 
 from ._pytree import is_concrete
 from .checkpoints import checkpoint_plan, tree_bytes
+from .compilation import LazyJit
 from .deviation import DriveDeviation
 from .frames import plans, prepare, steps_split
 from .params import HoistParams
@@ -62,7 +63,8 @@ def start_config(cfg: SolverConfig) -> SolverConfig:
     return cfg.replace(t_end=None, record_every=1, record="point", checkpoint=d.checkpoint, **law)
 
 
-start_program = jax.jit(start_impl, static_argnames=("cfg",))
+#: `start_impl` jitted as a program that runs once per call (`jaxhoist.compilation`).
+start_program = LazyJit(start_impl, static_argnames=("cfg",))
 
 
 def start(params, profile, dev, cfg: SolverConfig):

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .compilation import jit_quick
 from .deviation import DriveDeviation
 from .driver import advance_impl, n_records, split_needed, start_impl
 from .metrics import SETTLE
@@ -39,7 +40,7 @@ def batched_calls(cfg: SolverConfig, n: int, split: bool = True):
     The cases are mapped sequentially with ``lax.map`` inside one compiled call (one design
     at a time, so the rare branches stay branches and the numbers equal single runs).
     """
-    start = jax.jit(lambda p, pr, d: jax.lax.map(lambda di: start_impl(p, pr, di, cfg), d))
+    start = jit_quick(lambda p, pr, d: jax.lax.map(lambda di: start_impl(p, pr, di, cfg), d))
     advance = jax.jit(
         lambda p, pr, d, s, first, count: jax.lax.map(
             lambda a: advance_impl(p, pr, a[0], cfg, a[1], n, first, split=split, count=count), (d, s)

@@ -1,0 +1,91 @@
+"""How jaxhoist's programs are compiled: XLA options for programs that compile longer than they run.
+
+A run is two programs: the initial state (`jaxhoist.driver.start_impl`; milliseconds to run,
+once per call) and the time stepping from it (seconds to run). On the CPU backend, XLA's older
+fusion emitters (``xla_cpu_use_fusion_emitters=False``) compile the initial state's program in
+55-70 % of the time (2-core CPU, warm process, two rounds each: one design 2.5-2.8 s against
+1.5-2.1 s; 16 designs 2.5-3.3 s against 1.6-2.0 s; 64 parameter designs 3.0-4.3 s against
+1.7-2.1 s), and its run time does not matter. The time stepping keeps XLA's defaults: compiled
+the older way it compiled in 60-70 % of the time too but ran up to 1.3x slower (one descent,
+side by side: 1.59 s against 1.21 s; a 64-design parameter sweep 1.2x).
+
+The same options serve the programs of a tolerance design (`jaxhoist.design.allocate_tolerances`),
+whose compilation is a large part of the command: its basis and verification sweeps
+(`jaxhoist.superposition.design_options`) and its evaluations on the basis, which ran at the
+same speed compiled either way (side by side: 7.8 against 8.3 ms for the P95 and its
+derivative over 64 drums) and compiled in 0.2 s instead of 0.5 s.
+
+The options are XLA debug options (``jax.jit(..., compiler_options=...)``): they apply to the
+program being compiled only, not to a user's own programs. A program of yours that calls
+`jaxhoist.simulate` inside ``jax.jit`` is compiled as one, with your options.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import jax
+
+#: The XLA options of the programs that compile longer than they run (see the module docstring).
+QUICK_OPTIONS: dict[str, Any] = {"xla_cpu_use_fusion_emitters": False}
+
+
+@functools.cache
+def quick_options() -> dict[str, Any]:
+    """`QUICK_OPTIONS` where this jaxlib's compiler accepts them, else ``{}`` (XLA's defaults).
+
+    Checked once, by compiling a trivial program with them (an XLA without the option refuses
+    it with INVALID_ARGUMENT); a GPU compiler accepts the CPU option and ignores it.
+    """
+    try:
+        jax.jit(lambda x: x + 1.0, compiler_options=QUICK_OPTIONS).lower(1.0).compile()
+    except Exception:  # any refusal: fall back to the defaults
+        return {}
+    return dict(QUICK_OPTIONS)
+
+
+class LazyJit:
+    """``jax.jit(fn, compiler_options=quick_options(), **jit_kwargs)``, built on first use, and
+    called as plain ``jax.jit(fn, **jit_kwargs)`` inside a trace.
+
+    A module-level program cannot ask the compiler at import (that would start JAX's backend
+    before a user, or the command line, chooses the CPU device count), so the jitted function
+    is made on the first call or ``lower``. Inside a user's ``jit``, ``grad`` or ``vmap`` the
+    program is part of the user's and JAX refuses options of its own (ValueError: "can only be
+    passed to top-level jax.jit"): there it is the plain jitted function.
+    """
+
+    def __init__(self, fn: Callable, **jit_kwargs: Any) -> None:
+        self.fn, self.jit_kwargs = fn, jit_kwargs
+
+    @functools.cached_property
+    def jitted(self) -> Callable:
+        """The jitted function with `quick_options` (made once)."""
+        return jit_quick(self.fn, **self.jit_kwargs)
+
+    @functools.cached_property
+    def plain(self) -> Callable:
+        """The jitted function with XLA's defaults (for calls inside a trace)."""
+        return jax.jit(self.fn, **self.jit_kwargs)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((args, kwargs))):
+            return self.plain(*args, **kwargs)
+        try:
+            return self.jitted(*args, **kwargs)
+        except ValueError as err:  # inside a trace with no traced argument (closed-over inputs)
+            if "top-level" not in str(err):
+                raise
+            return self.plain(*args, **kwargs)
+
+    def lower(self, *args: Any, **kwargs: Any) -> Any:
+        """``jax.jit(...).lower`` of the jitted function (with `quick_options`)."""
+        return self.jitted.lower(*args, **kwargs)  # type: ignore[attr-defined]
+
+
+def jit_quick(fn: Callable, **jit_kwargs: Any) -> Callable:
+    """``jax.jit`` of a program that compiles longer than it runs, with `quick_options` (call it
+    at run time, not at import: see `LazyJit`)."""
+    return jax.jit(fn, compiler_options=quick_options(), **jit_kwargs)

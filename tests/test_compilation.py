@@ -1,0 +1,74 @@
+import jax
+import numpy as np
+import pytest
+
+import jaxhoist as jh
+from jaxhoist import compilation
+from jaxhoist.driver import start_config, start_impl, start_program
+
+#: XLA's current CPU fusion emitters, named explicitly: the test session's XLA_FLAGS choose the
+#: older ones for every program (tests/conftest.py), so "the default" must be asked for.
+NEW_EMITTERS = {"xla_cpu_use_fusion_emitters": True}
+
+
+def _assert_same_leaves(a, b, rtol):
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
+        x, y = np.asarray(x), np.asarray(y)
+        scale = max(float(np.abs(y).max(initial=0.0)), 1e-300)
+        np.testing.assert_allclose(x, y, rtol=rtol, atol=rtol * scale)
+
+
+def test_quick_options_fall_back_to_the_defaults_where_the_compiler_refuses_them(monkeypatch):
+    assert compilation.quick_options() == compilation.QUICK_OPTIONS  # this jaxlib knows the option
+    compilation.quick_options.cache_clear()
+    monkeypatch.setattr(compilation, "QUICK_OPTIONS", {"xla_no_such_option_anywhere": True})
+    try:
+        assert compilation.quick_options() == {}  # XLA refused it: defaults, not an error
+    finally:
+        compilation.quick_options.cache_clear()
+    # What a refused option does without the check: the compiler names it.
+    with pytest.raises(Exception, match="xla_no_such_option_anywhere"):
+        jax.jit(lambda x: x, compiler_options={"xla_no_such_option_anywhere": True}).lower(1.0).compile()
+
+
+def test_the_initial_state_compiled_with_the_quick_options_equals_the_default_compile(paper_params, paper_profile):
+    # The older emitters compile the same HLO: the initial state and its record agree to
+    # round-off with the program compiled by the current emitters.
+    cfg = start_config(jh.SolverConfig(slack="hard"))
+    dev = jh.DriveDeviation.paper(5e-4)
+    once = start_program(paper_params, paper_profile, dev, cfg)
+    new = jax.jit(start_impl, static_argnames=("cfg",), compiler_options=NEW_EMITTERS)(
+        paper_params, paper_profile, dev, cfg
+    )
+    _assert_same_leaves(once, new, rtol=1e-12)
+    assert start_program.jitted is start_program.jitted  # built once, on first use
+
+
+def test_sweep_takes_compiler_options_and_refuses_bad_ones(paper_params, paper_profile):
+    devs = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(np.array([1e-4, 4e-4]))
+    cfg = jh.SolverConfig(t_end=0.2, record_every=10)
+    one = jax.devices()[:1]
+    a = jh.sweep(paper_params, paper_profile, devs, cfg, devices=one, compiler_options=NEW_EMITTERS)
+    b = jh.sweep(paper_params, paper_profile, devs, cfg, devices=one, compiler_options=compilation.QUICK_OPTIONS)
+    _assert_same_leaves(a.tension_bottom, b.tension_bottom, rtol=1e-12)
+    assert float(np.abs(np.asarray(a.tension_bottom[1] - a.tension_bottom[0])).max()) > 1.0  # the designs differ
+    for bad in (["xla_cpu_use_fusion_emitters"], {"xla_cpu_use_fusion_emitters": [False]}, {1: True}):
+        with pytest.raises(TypeError, match="^compiler_options = "):
+            jh.sweep(paper_params, paper_profile, devs, cfg, devices=one, compiler_options=bad)
+
+
+def test_the_initial_state_inside_a_users_jit_grad_and_vmap(paper_params, paper_profile):
+    # JAX refuses compiler options on a jit nested in another trace: inside one, the initial
+    # state's program is the plain jitted function (traced arguments or closed-over ones alike).
+    cfg = start_config(jh.SolverConfig(slack="hard"))
+
+    def tension(xi):
+        return start_program(paper_params, paper_profile, jh.DriveDeviation.paper(xi), cfg)[1].tension_bottom[1]
+
+    top = float(tension(5e-4))
+    np.testing.assert_allclose(float(jax.jit(tension)(5e-4)), top, rtol=1e-12)
+    np.testing.assert_allclose(float(jax.jit(lambda: tension(5e-4))()), top, rtol=1e-12)  # nothing traced
+    np.testing.assert_allclose(np.asarray(jax.vmap(tension)(np.array([5e-4, 5e-4]))), [top, top], rtol=1e-12)
+    h = 1e-6
+    fd = (tension(5e-4 + h) - tension(5e-4 - h)) / (2 * h)
+    np.testing.assert_allclose(float(jax.grad(tension)(5e-4)), float(fd), rtol=1e-6)
