@@ -27,6 +27,7 @@ import optax
 from . import equaliser as eqm
 from . import limits, metrics
 from .batch import sweep
+from .compilation import LazyJit, jit_quick
 from .deviation import DriveDeviation
 from .driver import simulate
 from .motion import TrapezoidalProfile
@@ -40,9 +41,11 @@ from .superposition import (
     basis_responses,
     bound_rank,
     check_basis,
+    design_options,
     draw_sets,
     drum_deviations,
     drum_imbalance,
+    reported_values,
     sample_p95,
     superposable,
 )
@@ -277,7 +280,7 @@ def allocate_tolerances(
         basis = basis_responses(params, profile, config, progress=progress, chunk=verification_chunk(verify))
     # Every evaluation on the basis is one compiled call (op by op, the 80 or so evaluations
     # of the bisection and the history cost ~0.3 s each).
-    p95_at = jax.jit(sample_p95, static_argnames=("settle", "smooth", "q", "rank", "stroke", "limit"))
+    p95_at = LazyJit(sample_p95, static_argnames=("settle", "smooth", "q", "rank", "stroke", "limit"))
     # The design sample (seed), the verification drums (seed + 1), the fresh sample (seed + 2).
     draws, vd, fresh = draw_sets(np.int64(key), (samples, verify, 16 * samples), k)
     # With an equaliser each drum must also stay within the (smallest) stroke.
@@ -298,7 +301,7 @@ def allocate_tolerances(
     opt = optax.adam(learning_rate)
     state = opt.init(log_t)
 
-    @jax.jit
+    @jit_quick
     def update(log_t, state, mu):
         def loss(lt):
             viol = jax.nn.relu(p95(lt) / limit - 1.0)
@@ -329,18 +332,18 @@ def allocate_tolerances(
     log_t = log_t + lo
     t_xi, t_kappa = (float(x) for x in jnp.exp(log_t))
     bound = float(p95(log_t))
-    p = float(p95_at(basis, t_xi, t_kappa, draws, settle, **within)[0])
-    fresh_p95 = float(p95_at(basis, t_xi, t_kappa, fresh, settle, smooth=False, **within)[0])
+    vals = reported_values(basis, t_xi, t_kappa, draws, fresh, vd, settle, **within)
+    p, fresh_p95, imb_sup = float(vals[0]), float(vals[1]), np.asarray(vals[2])
     v_p95 = v_err = None
     if verify:
         devs = drum_deviations(t_xi, t_kappa, vd)
-        res = sweep(params, profile, devs, config.replace(slack="hard"), chunk_size=VERIFY_CHUNK, progress=progress)
+        hard, options = config.replace(slack="hard"), design_options()
+        res = sweep(params, profile, devs, hard, chunk_size=VERIFY_CHUNK, progress=progress, compiler_options=options)
         # One compiled call (op by op it compiles a dozen small programs, ~0.6 s).
         simulated = TensionHistory(res.t, res.tension_bottom)
-        imb_sim = np.asarray(jax.jit(metrics.tension_imbalance)(simulated, settle=settle))
+        imb_sim = np.asarray(jit_quick(metrics.tension_imbalance)(simulated, settle=settle))
         if within:  # the full model's stops cap |y| at the stroke: a drum that reaches one scores limit
             imb_sim = np.maximum(imb_sim, limit * np.asarray(eqm.peak_stroke(res)) / within["stroke"])
-        imb_sup = np.asarray(p95_at(basis, t_xi, t_kappa, vd, settle, smooth=False, **within)[1])
         v_p95 = float(np.quantile(imb_sim, 0.95))
         v_err = float(np.abs(imb_sim - imb_sup).max())
     return ToleranceAllocation(

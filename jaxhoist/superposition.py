@@ -20,6 +20,7 @@ import numpy as np
 from . import equaliser as eqm
 from . import metrics
 from .batch import sweep
+from .compilation import LazyJit, quick_options
 from .deviation import DriveDeviation
 from .motion import TrapezoidalProfile
 from .params import HoistParams
@@ -38,6 +39,17 @@ BASIS_SCALE = 1e-5
 #: ones `basis_responses` scales to unit deviations; the others are the no-deviation run's).
 #: The slack mask and the constraint residual are not linear in the deviation.
 LINEAR_FIELDS = tuple(f for f in DIFFERENTIABLE_FIELDS if f not in ("mask", "constraint_residual"))
+
+
+def design_options() -> dict:
+    """XLA options of the basis and verification sweeps (`basis_responses`,
+    `jaxhoist.design.allocate_tolerances`): `jaxhoist.compilation.quick_options`.
+
+    A full descent of 16 designs runs about as long as it compiles (~4 s and ~5 s here).
+    Compiled with XLA's older CPU fusion emitters, the run's program ran at the same speed
+    (1.00x, side by side in one process, 3 rounds) and compiled in 3.2 s instead of 5.1 s.
+    """
+    return quick_options()
 
 
 def basis_deviations(k: int, scale: float = 1.0, designs: int | None = None) -> DriveDeviation:
@@ -77,12 +89,14 @@ def basis_responses(
     k, free = params.n_ropes, eqm.unlimited(params)
     n = 3 * k + 1
     devs = basis_deviations(k, BASIS_SCALE, designs=chunk)
-    res = sweep(free, profile, devs, config.replace(slack="hard"), chunk_size=chunk or n, progress=progress)
+    hard = config.replace(slack="hard")
+    res = sweep(free, profile, devs, hard, chunk_size=chunk or n, progress=progress, compiler_options=design_options())
     # On the host (NumPy: the same IEEE operations), not op by op in XLA: each field's slice
     # and scaling would be a small compilation (~0.05 s each, measured).
     res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], res)
     if bool(np.any(res.slack)) or not bool(np.all(res.valid)):
-        return sweep(free, profile, basis_deviations(k), config.replace(slack="off"), progress=progress)
+        off = config.replace(slack="off")
+        return sweep(free, profile, basis_deviations(k), off, progress=progress, compiler_options=design_options())
 
     def unit(x):  # times the reciprocal: what XLA made of the division, so the basis is unchanged
         return x[:1] + (x - x[:1]) * (1.0 / BASIS_SCALE)
@@ -231,6 +245,27 @@ def sample_p95(
     picked = values(order[jnp.asarray(picks)])
     value = functools.reduce(jnp.add, [w * picked[j] for j, w in enumerate(weights)])
     return jnp.where(jnp.any(jnp.isnan(imb)), jnp.nan, value), imb
+
+
+def reported_values(basis, t_xi, t_kappa, draws, fresh, verify, settle=metrics.SETTLE, stroke=None, limit=None):
+    """What `jaxhoist.design.allocate_tolerances` reports at its tolerances, in one compiled call
+    (three `sample_p95` programs compiled ~1 s apart; `jaxhoist.compilation.quick_options`):
+    the P95 of ``draws`` (smooth maxima), the P95 of the ``fresh`` draws and the values
+    ``(V,)`` of the ``verify`` draws (hard maxima; ``(0,)`` for none). Arguments as
+    `sample_p95`'s."""
+    return _reported(basis, t_xi, t_kappa, draws, fresh, verify, settle, stroke=stroke, limit=limit)
+
+
+def _reported_impl(basis, t_xi, t_kappa, draws, fresh, verify, settle, stroke, limit):
+    within = {"stroke": stroke, "limit": limit}
+    p95 = sample_p95(basis, t_xi, t_kappa, draws, settle, **within)[0]
+    fresh_p95 = sample_p95(basis, t_xi, t_kappa, fresh, settle, smooth=False, **within)[0]
+    if verify[0].shape[0] == 0:
+        return p95, fresh_p95, jnp.zeros((0,))
+    return p95, fresh_p95, sample_p95(basis, t_xi, t_kappa, verify, settle, smooth=False, **within)[1]
+
+
+_reported = LazyJit(_reported_impl, static_argnames=("settle", "stroke", "limit"))
 
 
 def bound_rank(n: int, q: float = 0.95, confidence: float = 0.95) -> int:

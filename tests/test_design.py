@@ -217,3 +217,24 @@ def test_sample_p95_is_the_order_statistic_and_its_derivative():
     np.testing.assert_allclose(np.asarray(jax.jacfwd(f)(x)), np.asarray(jax.jacfwd(over_all)(x)), rtol=1e-12)
     nan_draws = (draws[0].at[3, 0].set(jnp.nan), draws[1], draws[2])
     assert np.isnan(float(p95(basis, x[0], x[1], nan_draws)[0]))
+
+
+def test_reported_values_are_the_three_sample_p95_in_one_call():
+    # One compiled call for what allocate_tolerances reports: the same numbers as the three
+    # separate sample_p95 evaluations (design sample smooth, fresh and verification hard).
+    from jaxhoist.superposition import reported_values
+
+    k, steps = 2, 90
+    rng = np.random.default_rng(4)
+    T = 1e5 * (1.0 + 0.02 * rng.normal(size=(3 * k + 1, steps, k)))
+    basis = design.TensionHistory(jnp.broadcast_to(jnp.linspace(0.0, 9.0, steps), (3 * k + 1, steps)), jnp.asarray(T))
+    draws, vd, fresh = design.draw_sets(7, (20, 5, 40), k)
+    t_xi, t_kappa = 2e-3, 4e-3
+    p, f, v = reported_values(basis, t_xi, t_kappa, draws, fresh, vd, 1.0)
+    np.testing.assert_allclose(float(p), float(design.sample_p95(basis, t_xi, t_kappa, draws, 1.0)[0]), rtol=1e-14)
+    hard = design.sample_p95(basis, t_xi, t_kappa, fresh, 1.0, smooth=False)[0]
+    np.testing.assert_allclose(float(f), float(hard), rtol=1e-14)
+    hard_v = design.sample_p95(basis, t_xi, t_kappa, vd, 1.0, smooth=False)[1]
+    np.testing.assert_allclose(np.asarray(v), np.asarray(hard_v), rtol=1e-14)
+    none = design.draw_sets(7, (0,), k)[0]
+    assert reported_values(basis, t_xi, t_kappa, draws, fresh, none, 1.0)[2].shape == (0,)
