@@ -16,7 +16,7 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
-from . import design, equaliser, metrics, stroke_design  # noqa: E402
+from . import compilation, design, equaliser, metrics, stroke_design  # noqa: E402
 from .batch import compile_ahead, sweep  # noqa: E402
 from .deviation import DriveDeviation  # noqa: E402
 from .driver import simulate  # noqa: E402
@@ -48,6 +48,7 @@ __all__ = [
     "TabulatedProfile",
     "TrapezoidalProfile",
     "__version__",
+    "compilation",
     "compile_ahead",
     "design",
     "equaliser",

@@ -148,7 +148,7 @@ def batch_start(config, p_tree, p_leaves, d_tree, d_leaves, devices) -> Callable
 @functools.lru_cache(maxsize=32)
 def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, split=True, options=()) -> BatchProgram:
     """One compiled, vmapped simulation per (config, length, batch layout, devices, XLA
-    ``options`` of the run's program as ``(name, value)`` pairs): reused across chunks and
+    ``options`` of the run's program, `compile_options`): reused across chunks and
     across calls (no re-tracing)."""
     p_axes = jax.tree_util.tree_unflatten(p_tree, p_leaves)
     d_axes = jax.tree_util.tree_unflatten(d_tree, d_leaves)
@@ -163,7 +163,8 @@ def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, s
     in_axes = (p_axes, None, d_axes, 0, 0)
     fn = jax.vmap(rest, in_axes=in_axes, axis_name=AXIS)
     start = batch_start(start_config(config), p_tree, p_leaves, d_tree, d_leaves, devices)
-    return BatchProgram(start, jax.jit(on_devices(fn, devices, in_axes), compiler_options=dict(options)))
+    run = jax.jit(on_devices(fn, devices, in_axes), compiler_options={k: v for k, v, _ in options})
+    return BatchProgram(start, run)
 
 
 class Plan(NamedTuple):
@@ -180,7 +181,8 @@ class Plan(NamedTuple):
 
 def compile_options(options) -> tuple:
     """``options`` (a dict of XLA option names and bool, int, float or str values, or None) as
-    sorted ``(name, value)`` pairs (hashable); TypeError for anything else."""
+    sorted ``(name, value, type name)`` triples: hashable, and True, 1 and 1.0 stay three keys
+    (TypeError for anything else)."""
     if options is None:
         return ()
     ok = isinstance(options, dict) and all(
@@ -188,7 +190,7 @@ def compile_options(options) -> tuple:
     )
     if not ok:
         raise TypeError(f"compiler_options = {options!r} must be None or a dict of XLA option names and values")
-    return tuple(sorted(options.items()))
+    return tuple(sorted((k, v, type(v).__name__) for k, v in options.items()))
 
 
 def plan(params, profile, deviations, config, devices, chunk_size, compiler_options=None) -> Plan:
@@ -302,7 +304,7 @@ def sweep(
             default `jaxhoist.placement.CHUNK_PER_DEVICE` (32) per device. It bounds the memory of a call.
         progress: Print a progress line to stderr.
         compiler_options: XLA options of the run's program (``jax.jit``'s; None: XLA's
-            defaults), e.g. `jaxhoist.compilation.quick_options` for a sweep that runs about as
+            defaults), e.g. `jaxhoist.compilation.quick_options()` for a sweep that runs about as
             long as it compiles (see `jaxhoist.compilation`). The initial states' program
             always takes those.
 

@@ -12,8 +12,8 @@ side by side: 1.59 s against 1.21 s; a 64-design parameter sweep 1.2x).
 The same options serve the programs of a tolerance design (`jaxhoist.design.allocate_tolerances`),
 whose compilation is a large part of the command: its basis and verification sweeps
 (`jaxhoist.superposition.design_options`) and its evaluations on the basis, which ran at the
-same speed compiled either way (side by side: 7.8 against 8.3 ms for the P95 and its
-derivative over 64 drums) and compiled in 0.2 s instead of 0.5 s.
+same speed compiled either way (side by side, the P95 and its derivative over 64 drums: 7.8 ms
+a call compiled the older way, 8.3 ms the current way) and compiled in 0.2 s instead of 0.5 s.
 
 The options are XLA debug options (``jax.jit(..., compiler_options=...)``): they apply to the
 program being compiled only, not to a user's own programs. A program of yours that calls
@@ -28,6 +28,8 @@ from typing import Any
 
 import jax
 
+from ._pytree import is_concrete
+
 #: The XLA options of the programs that compile longer than they run (see the module docstring).
 QUICK_OPTIONS: dict[str, Any] = {"xla_cpu_use_fusion_emitters": False}
 
@@ -37,11 +39,12 @@ def quick_options() -> dict[str, Any]:
     """`QUICK_OPTIONS` where this jaxlib's compiler accepts them, else ``{}`` (XLA's defaults).
 
     Checked once, by compiling a trivial program with them (an XLA without the option refuses
-    it with INVALID_ARGUMENT); a GPU compiler accepts the CPU option and ignores it.
+    it with INVALID_ARGUMENT, a `jax.errors.JaxRuntimeError`; any other failure is raised); a
+    GPU compiler accepts the CPU option and ignores it.
     """
     try:
         jax.jit(lambda x: x + 1.0, compiler_options=QUICK_OPTIONS).lower(1.0).compile()
-    except Exception:  # any refusal: fall back to the defaults
+    except jax.errors.JaxRuntimeError:  # the compiler refused them: XLA's defaults
         return {}
     return dict(QUICK_OPTIONS)
 
@@ -52,9 +55,12 @@ class LazyJit:
 
     A module-level program cannot ask the compiler at import (that would start JAX's backend
     before a user, or the command line, chooses the CPU device count), so the jitted function
-    is made on the first call or ``lower``. Inside a user's ``jit``, ``grad`` or ``vmap`` the
-    program is part of the user's and JAX refuses options of its own (ValueError: "can only be
-    passed to top-level jax.jit"): there it is the plain jitted function.
+    is made on the first call or ``lower``. Inside a user's ``jit`` (or ``grad``, whose
+    linearisation stages the program) it is part of the user's program and JAX refuses options
+    of its own (ValueError: "can only be passed to top-level jax.jit"): a call with any traced
+    argument (any transformation, eager ``vmap`` and ``jvp`` included) takes the plain jitted
+    function, and so does a call whose inputs are all closed over inside a trace (the
+    refusal, caught).
     """
 
     def __init__(self, fn: Callable, **jit_kwargs: Any) -> None:
@@ -71,12 +77,12 @@ class LazyJit:
         return jax.jit(self.fn, **self.jit_kwargs)
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((args, kwargs))):
+        if not is_concrete((args, kwargs)):
             return self.plain(*args, **kwargs)
         try:
             return self.jitted(*args, **kwargs)
         except ValueError as err:  # inside a trace with no traced argument (closed-over inputs)
-            if "top-level" not in str(err):
+            if "can only be passed to top-level" not in str(err):
                 raise
             return self.plain(*args, **kwargs)
 

@@ -274,12 +274,10 @@ def allocate_tolerances(
     params = HoistParams.paper() if params is None else params
     profile = TrapezoidalProfile() if profile is None else profile
     k = params.n_ropes
-    if basis is not None:
-        check_basis(basis, k)
     if basis is None:  # in the verification's program (compiled once for both)
         basis = basis_responses(params, profile, config, progress=progress, chunk=verification_chunk(verify))
-    # Every evaluation on the basis is one compiled call (op by op, the 80 or so evaluations
-    # of the bisection and the history cost ~0.3 s each).
+    check_basis(basis, k)
+    # One compiled call per evaluation on the basis (op by op: ~0.3 s each, 80 or so of them).
     p95_at = LazyJit(sample_p95, static_argnames=("settle", "smooth", "q", "rank", "stroke", "limit"))
     # The design sample (seed), the verification drums (seed + 1), the fresh sample (seed + 2).
     draws, vd, fresh = draw_sets(np.int64(key), (samples, verify, 16 * samples), k)

@@ -9,10 +9,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import os
 
-# XLA's older CPU fusion emitters compile this project's programs ~30 % faster (one descent:
-# 5-6 s against 8-9 s), and run single runs no slower (14-15 against 18-20 us per step), but
-# sweeps 20-50 % slower: only the compile-bound test suite uses them (a full run: 3070
-# against 3560 CPU-seconds, measured on 2 cores). Results agree to round-off (a descent
+# XLA's older CPU fusion emitters compile this project's programs in 55-70 % of the time (one
+# descent: 5-6 s against 8-9 s) but run the time stepping up to 1.3x slower (one descent and a
+# 64-design parameter sweep, side by side in one process; jaxhoist.compilation): the library
+# takes them only for programs that compile longer than they run, the compile-bound test
+# suite for every program (a full run: 3070 against 3560 CPU-seconds, measured on 2 cores). Results agree to round-off (a descent
 # through slack episodes: 1.2e-6 N, 6e-12 relative). Set before JAX's first operation (the
 # flags are read when the CPU backend starts); notebook kernels and CLI subprocesses inherit
 # them.

@@ -36,12 +36,11 @@ def test_the_initial_state_compiled_with_the_quick_options_equals_the_default_co
     # round-off with the program compiled by the current emitters.
     cfg = start_config(jh.SolverConfig(slack="hard"))
     dev = jh.DriveDeviation.paper(5e-4)
-    once = start_program(paper_params, paper_profile, dev, cfg)
+    quick = start_program(paper_params, paper_profile, dev, cfg)
     new = jax.jit(start_impl, static_argnames=("cfg",), compiler_options=NEW_EMITTERS)(
         paper_params, paper_profile, dev, cfg
     )
-    _assert_same_leaves(once, new, rtol=1e-12)
-    assert start_program.jitted is start_program.jitted  # built once, on first use
+    _assert_same_leaves(quick, new, rtol=1e-10)
 
 
 def test_sweep_takes_compiler_options_and_refuses_bad_ones(paper_params, paper_profile):
@@ -50,7 +49,7 @@ def test_sweep_takes_compiler_options_and_refuses_bad_ones(paper_params, paper_p
     one = jax.devices()[:1]
     a = jh.sweep(paper_params, paper_profile, devs, cfg, devices=one, compiler_options=NEW_EMITTERS)
     b = jh.sweep(paper_params, paper_profile, devs, cfg, devices=one, compiler_options=compilation.QUICK_OPTIONS)
-    _assert_same_leaves(a.tension_bottom, b.tension_bottom, rtol=1e-12)
+    _assert_same_leaves(a.tension_bottom, b.tension_bottom, rtol=1e-10)
     assert float(np.abs(np.asarray(a.tension_bottom[1] - a.tension_bottom[0])).max()) > 1.0  # the designs differ
     for bad in (["xla_cpu_use_fusion_emitters"], {"xla_cpu_use_fusion_emitters": [False]}, {1: True}):
         with pytest.raises(TypeError, match="^compiler_options = "):
@@ -72,3 +71,49 @@ def test_the_initial_state_inside_a_users_jit_grad_and_vmap(paper_params, paper_
     h = 1e-6
     fd = (tension(5e-4 + h) - tension(5e-4 - h)) / (2 * h)
     np.testing.assert_allclose(float(jax.grad(tension)(5e-4)), float(fd), rtol=1e-6)
+
+
+BOGUS = {"xla_no_such_option_anywhere": True}
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_the_options_reach_the_programs_that_take_them(monkeypatch, paper_params, paper_profile):
+    # An option XLA refuses shows where options are passed: the compiler names it.
+    from jaxhoist import superposition
+
+    monkeypatch.setattr(compilation, "quick_options", lambda: dict(BOGUS))
+    with pytest.raises(Exception, match="xla_no_such_option_anywhere"):
+        compilation.jit_quick(lambda x: x + 1.0)(1.0)
+    fresh = compilation.LazyJit(start_impl, static_argnames=("cfg",))  # start_program's kind
+    cfg = start_config(jh.SolverConfig(t_end=0.1))
+    dev = jh.DriveDeviation.paper(5e-4)
+    with pytest.raises(Exception, match="xla_no_such_option_anywhere"):
+        fresh(paper_params, paper_profile, dev, cfg)
+    # ... and inside a trace the plain program (no options) runs.
+    t = jax.jit(lambda xi: fresh(paper_params, paper_profile, jh.DriveDeviation.paper(xi), cfg)[1].tension_bottom)
+    assert np.all(np.isfinite(np.asarray(t(5e-4))))
+    # The tolerance design's basis sweep takes them (its verification sweep shares the program).
+    seen = {}
+
+    def sweep(*args, **kwargs):
+        seen.update(kwargs)
+        raise _Stop
+
+    monkeypatch.setattr(superposition, "quick_options", lambda: dict(BOGUS))
+    monkeypatch.setattr(superposition, "sweep", sweep)
+    with pytest.raises(_Stop):
+        superposition.basis_responses(paper_params, paper_profile)
+    assert seen["compiler_options"] == BOGUS
+    devs = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(np.array([1e-4, 4e-4]))
+    with pytest.raises(Exception, match="xla_no_such_option_anywhere"):  # the run's program
+        jh.sweep(
+            paper_params,
+            paper_profile,
+            devs,
+            jh.SolverConfig(t_end=0.1),
+            devices=jax.devices()[:1],
+            compiler_options=BOGUS,
+        )

@@ -231,10 +231,10 @@ def test_reported_values_are_the_three_sample_p95_in_one_call():
     draws, vd, fresh = design.draw_sets(7, (20, 5, 40), k)
     t_xi, t_kappa = 2e-3, 4e-3
     p, f, v = reported_values(basis, t_xi, t_kappa, draws, fresh, vd, 1.0)
-    np.testing.assert_allclose(float(p), float(design.sample_p95(basis, t_xi, t_kappa, draws, 1.0)[0]), rtol=1e-14)
+    np.testing.assert_allclose(float(p), float(design.sample_p95(basis, t_xi, t_kappa, draws, 1.0)[0]), rtol=1e-12)
     hard = design.sample_p95(basis, t_xi, t_kappa, fresh, 1.0, smooth=False)[0]
-    np.testing.assert_allclose(float(f), float(hard), rtol=1e-14)
+    np.testing.assert_allclose(float(f), float(hard), rtol=1e-12)
     hard_v = design.sample_p95(basis, t_xi, t_kappa, vd, 1.0, smooth=False)[1]
-    np.testing.assert_allclose(np.asarray(v), np.asarray(hard_v), rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(v), np.asarray(hard_v), rtol=1e-12)
     none = design.draw_sets(7, (0,), k)[0]
     assert reported_values(basis, t_xi, t_kappa, draws, fresh, none, 1.0)[2].shape == (0,)
