@@ -11,7 +11,7 @@ side by side: 1.59 s against 1.21 s; a 64-design parameter sweep 1.2x).
 
 The same options serve the programs of a tolerance design (`jaxhoist.design.allocate_tolerances`),
 whose compilation is a large part of the command: its basis and verification sweeps
-(`jaxhoist.superposition.design_options`) and its evaluations on the basis, which ran at the
+(`jaxhoist.superposition.basis_responses`) and its evaluations on the basis, which ran at the
 same speed compiled either way (side by side, the P95 and its derivative over 64 drums: 7.8 ms
 a call compiled the older way, 8.3 ms the current way) and compiled in 0.2 s instead of 0.5 s.
 

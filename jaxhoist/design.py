@@ -27,7 +27,7 @@ import optax
 from . import equaliser as eqm
 from . import limits, metrics
 from .batch import sweep
-from .compilation import LazyJit, jit_quick
+from .compilation import LazyJit, jit_quick, quick_options
 from .deviation import DriveDeviation
 from .driver import simulate
 from .motion import TrapezoidalProfile
@@ -41,7 +41,6 @@ from .superposition import (
     basis_responses,
     bound_rank,
     check_basis,
-    design_options,
     draw_sets,
     drum_deviations,
     drum_imbalance,
@@ -335,7 +334,7 @@ def allocate_tolerances(
     v_p95 = v_err = None
     if verify:
         devs = drum_deviations(t_xi, t_kappa, vd)
-        hard, options = config.replace(slack="hard"), design_options()
+        hard, options = config.replace(slack="hard"), quick_options()  # basis_responses' program
         res = sweep(params, profile, devs, hard, chunk_size=VERIFY_CHUNK, progress=progress, compiler_options=options)
         # One compiled call (op by op it compiles a dozen small programs, ~0.6 s).
         simulated = TensionHistory(res.t, res.tension_bottom)

@@ -17,6 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .tridiagonal import unrolled_sum
+
 if TYPE_CHECKING:  # annotations only
     from .params import HoistParams
     from .result import Result
@@ -53,8 +55,7 @@ def rope_mean(T):
     library call that is ~10x slower than the elementwise sum (it dominated the tolerance
     optimisation, whose arrays are ``(samples, steps, k)``).
     """
-    k = T.shape[-1]
-    return functools.reduce(jnp.add, [T[..., i : i + 1] for i in range(k)]) / k
+    return unrolled_sum(T, -1)[..., None] / T.shape[-1]
 
 
 def imbalance_series(res):

@@ -41,17 +41,6 @@ BASIS_SCALE = 1e-5
 LINEAR_FIELDS = tuple(f for f in DIFFERENTIABLE_FIELDS if f not in ("mask", "constraint_residual"))
 
 
-def design_options() -> dict:
-    """XLA options of the basis and verification sweeps (`basis_responses`,
-    `jaxhoist.design.allocate_tolerances`): `jaxhoist.compilation.quick_options`.
-
-    A full descent of 16 designs runs about as long as it compiles (~4 s and ~5 s here).
-    Compiled with XLA's older CPU fusion emitters, the run's program ran at the same speed
-    (1.00x, side by side in one process, 3 rounds) and compiled in 3.2 s instead of 5.1 s.
-    """
-    return quick_options()
-
-
 def basis_deviations(k: int, scale: float = 1.0, designs: int | None = None) -> DriveDeviation:
     """The 3k + 1 basis deviations of size ``scale``: none, xi_i, kappa_i at alpha = 0, kappa_i at
     alpha = pi/2; ``designs`` > 3k + 1 pads them with copies of the first (no deviation)."""
@@ -89,14 +78,17 @@ def basis_responses(
     k, free = params.n_ropes, eqm.unlimited(params)
     n = 3 * k + 1
     devs = basis_deviations(k, BASIS_SCALE, designs=chunk)
-    hard = config.replace(slack="hard")
-    res = sweep(free, profile, devs, hard, chunk_size=chunk or n, progress=progress, compiler_options=design_options())
+    # A full descent of 16 designs runs about as long as it compiles (~4 s and ~5 s): compiled
+    # with the quick options (jaxhoist.compilation) it ran at the same speed (1.00x, side by
+    # side in one process, 3 rounds) and compiled in 3.2 s instead of 5.1 s.
+    hard, options = config.replace(slack="hard"), quick_options()
+    res = sweep(free, profile, devs, hard, chunk_size=chunk or n, progress=progress, compiler_options=options)
     # On the host (NumPy: the same IEEE operations), not op by op in XLA: each field's slice
     # and scaling would be a small compilation (~0.05 s each, measured).
     res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], res)
     if bool(np.any(res.slack)) or not bool(np.all(res.valid)):
         off = config.replace(slack="off")
-        return sweep(free, profile, basis_deviations(k), off, progress=progress, compiler_options=design_options())
+        return sweep(free, profile, basis_deviations(k), off, progress=progress, compiler_options=options)
 
     def unit(x):  # times the reciprocal: what XLA made of the division, so the basis is unchanged
         return x[:1] + (x - x[:1]) * (1.0 / BASIS_SCALE)
