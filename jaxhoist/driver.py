@@ -13,6 +13,7 @@ from .checkpoints import checkpoint_plan, tree_bytes
 from .compilation import LazyJit
 from .deviation import DriveDeviation
 from .frames import plans, prepare, steps_split
+from .motion import is_profile
 from .params import HoistParams
 from .progress import Progress
 from .recording import accumulate, interval_start, reduce_interval
@@ -272,7 +273,7 @@ def check_inputs(params, profile, dev, cfg) -> None:
         raise TypeError(f"deviation must be a DriveDeviation, got {type(dev).__name__}")
     if not isinstance(cfg, SolverConfig):
         raise TypeError(f"config must be a SolverConfig, got {type(cfg).__name__}")
-    if not (hasattr(profile, "kinematics") and hasattr(profile, "jump_times")):
+    if not is_profile(profile):
         raise TypeError(f"profile must be a motion profile (jaxhoist.motion), got {type(profile).__name__}")
     dev.for_ropes(params.n_ropes)  # shape errors now, not inside the trace
     check_jumps(profile)

@@ -16,6 +16,7 @@ and `jaxhoist.emergency`.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 
 import jax.numpy as jnp
 import numpy as np
@@ -88,7 +89,9 @@ def is_profile(obj) -> bool:
     Returns:
         True when it has kinematics, jump_times, duration, start_length and to_dict.
     """
-    return all(hasattr(obj, name) for name in PROFILE_ATTRIBUTES)
+    # Looked up without evaluating them: a property such as ``jump_times`` computes arrays.
+    missing = object()
+    return all(inspect.getattr_static(obj, name, missing) is not missing for name in PROFILE_ATTRIBUTES)
 
 
 @pytree_dataclass
@@ -142,7 +145,8 @@ class TrapezoidalProfile:
     def jump_times(self) -> jnp.ndarray:
         """Times at which a(t) jumps [s], shape ``(4,)``: 0, t1, t2, t3."""
         t1, t2, t3, _ = self.phase_times
-        return jnp.stack([jnp.zeros_like(t1), t1, t2, t3])
+        xp = np if is_concrete(self) else jnp  # as `phase_times`: no dispatch per operation
+        return xp.stack([xp.zeros_like(t1), t1, t2, t3])
 
     def kinematics(self, t, side: int = 0):
         """Length, velocity and acceleration at time ``t``.

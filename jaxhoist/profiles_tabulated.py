@@ -207,7 +207,8 @@ class TabulatedProfile:
     @property
     def jump_times(self) -> jnp.ndarray:
         """Shape ``(2,)``: the start (from rest) and the end of the samples [s], where a(t) may jump."""
-        return jnp.stack([self.t[0], self.t[-1]])
+        t = np.asarray(self.t) if is_concrete(self.t) else self.t  # concrete: no dispatch per operation
+        return (np if t is not self.t else jnp).stack([t[0], t[-1]])
 
     def kinematics(self, t, side: int = 0):
         """Length, velocity and acceleration at time ``t``.

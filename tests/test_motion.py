@@ -427,6 +427,24 @@ def test_dict_round_trip_and_jit(profile):
     for x, y in zip(jax.jit(lambda p: p.kinematics(t))(profile), profile.kinematics(t)):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-14, atol=1e-14)
     assert float(profile.kinematics(0.0)[0]) == float(profile.start_length)
+    # Jump times: concrete fields take NumPy (no dispatch per operation), traced ones
+    # jax.numpy; the two agree.
+    traced = jax.jit(lambda p: p.jump_times)(profile)
+    np.testing.assert_allclose(np.asarray(traced), np.asarray(profile.jump_times), rtol=1e-15, atol=0.0)
+
+
+def test_is_profile_does_not_evaluate_properties():
+    from jaxhoist.motion import is_profile
+
+    class Probe(TrapezoidalProfile):
+        @property
+        def jump_times(self):
+            raise AssertionError("is_profile evaluated jump_times")
+
+    assert is_profile(Probe()) and is_profile(ConstantLength())
+    assert not is_profile({"kind": "constant"}) and not is_profile(jh.HoistParams.paper())
+    with pytest.raises(TypeError, match="profile must be a motion profile .*got dict"):
+        jh.simulate(jh.HoistParams.paper(), {"kind": "constant"}, jh.DriveDeviation.paper())
 
 
 def test_kinds_and_dict_errors():
