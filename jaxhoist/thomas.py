@@ -164,8 +164,9 @@ def thomas_solve(factor: ThomasFactor, B, unroll: bool = False):
     """Solve with a `thomas_factor`: ``B`` ``(m, 4, r, *batch)`` -> X of the same shape.
 
     The factor's batch axes broadcast against ``B``'s (one factor, many right-hand sides).
-    ``unroll``: the sweeps written out with unrolled products; False: two scans (forward
-    and back substitution), the smallest program (see `thomas_factor`).
+    ``unroll``: the sweeps written out with unrolled products; False: two unrolled scans
+    (forward and back substitution) with the compact products, a small program (see
+    `thomas_factor`).
     """
     m = B.shape[0]
     if not unroll:
@@ -182,8 +183,12 @@ def thomas_solve(factor: ThomasFactor, B, unroll: bool = False):
             x = yj - mm(Wj, x_next)
             return x, x
 
-        _, y_all = jax.lax.scan(forward, zero, (factor.L, factor.Sinv, B))
-        return jax.lax.scan(back, zero, (factor.W, y_all), reverse=True)[1]
+        # Both sweeps unrolled by the scan (the compact products kept): the loop's per-block
+        # bookkeeping (counter, copies, stacking of the outputs) goes, 21 of ~126 kernels of a
+        # step. One design and 64-design parameter sweeps stepped 1.04-1.07x faster, deviation
+        # sweeps the same, compile time the same (three runs side by side, 2-core CPU).
+        _, y_all = jax.lax.scan(forward, zero, (factor.L, factor.Sinv, B), unroll=True)
+        return jax.lax.scan(back, zero, (factor.W, y_all), reverse=True, unroll=True)[1]
     y: list[jnp.ndarray] = []
     for j in range(m):
         rhs = B[j] if j == 0 else B[j] - mm(factor.L[j], y[-1], unroll)
