@@ -118,10 +118,11 @@ def unrolled_factor(ctx: Context) -> bool:
     """Whether the plan's step factorisation is written out (`jaxhoist.kkt.factor` ``unroll``).
 
     Only where every design of a batch owns its factor (a parameter sweep: the elimination's
-    elementwise work is as wide as the batch): there the unrolled pivots run 1.16x faster
-    (64 designs). A single run, and designs sharing their factor, take the looped elimination
-    (a scan over the pivots): as fast, and a program that compiles in 10-12 s instead of
-    15-16 s. Measured side by side in one process (benchmarks/RESULTS.md).
+    elementwise work is as wide as the batch): there the written-out pivots run 1.08x
+    faster (64 designs; the run compiles in 11.0 s instead of 9.6 s). A single run, and
+    designs sharing their factor, take the looped elimination (a scan over the pivots): as
+    fast, and the smaller program. Measured side by side in one process
+    (benchmarks/RESULTS.md).
     """
     return ctx.batch_axis is not None and not ctx.shared
 

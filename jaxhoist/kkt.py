@@ -145,11 +145,11 @@ def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
         dense: Also form the explicit inverses (about 1.5x the factorisation's cost): worth it
             when one factor serves many right-hand sides (designs sharing parameters), where a
             solve becomes one GEMM across designs.
-        unroll: The block elimination written out with unrolled products
-            (`jaxhoist.thomas.thomas_factor`, `jaxhoist.tridiagonal.mm`): many times the
-            program, 1.16x faster where the batch is wide and owns its factors (a parameter
-            sweep's plans, `jaxhoist.frames.unrolled_factor`); False: the block Thomas
-            pivots in a loop, the smallest program.
+        unroll: The block elimination written out (`jaxhoist.thomas.thomas_factor`; for
+            long ropes cyclic reduction with unrolled products, `jaxhoist.tridiagonal.mm`):
+            a larger program, faster where the batch is wide and owns its factors (a
+            parameter sweep's plans, `jaxhoist.frames.unrolled_factor`); False: the block
+            Thomas pivots in a loop, the smallest program.
 
     Returns:
         The `KKTFactor` (with the same leading axes). Depends on ``A`` only: shared by

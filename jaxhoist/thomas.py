@@ -105,11 +105,11 @@ def thomas_factor(L, D, U, unroll: bool = False) -> ThomasFactor:
 
     Args:
         L, D, U: ``(m, 4, 4, *batch)``, entries major.
-        unroll: The m pivots written out, with unrolled block products
-            (`jaxhoist.tridiagonal.mm`): about m x 6 times the program; it pays only where
-            each design owns its factor (the step plans of parameter sweeps,
-            `jaxhoist.frames.unrolled_factor`). False: one `jax.lax.scan` over the pivots
-            (one copy of a pivot in the program; everywhere else, at the same speed).
+        unroll: The m pivots written out (compact block products): about m times the
+            program; it pays only where each design owns its factor (the step plans of
+            parameter sweeps, `jaxhoist.frames.unrolled_factor`). False: one
+            `jax.lax.scan` over the pivots (one copy of a pivot in the program; everywhere
+            else, at the same speed).
 
     Returns:
         The `ThomasFactor`: m sequential pivots, each vectorised over the batch axes.
@@ -127,10 +127,12 @@ def thomas_factor(L, D, U, unroll: bool = False) -> ThomasFactor:
     Sinv: list[jnp.ndarray] = []
     W: list[jnp.ndarray] = []
     for j in range(D.shape[0]):
-        S = D[j] if j == 0 else D[j] - mm(L[j], W[-1], unroll)
+        # Compact products: the unrolled ones (`mm` ``unroll``) were as fast here (0.98-0.99x)
+        # and compiled 0.3-1.1 s longer (64-design parameter sweep, two runs side by side).
+        S = D[j] if j == 0 else D[j] - mm(L[j], W[-1])
         Si = inverse4(S)
         # Stored once: XLA would otherwise recompute each pivot inside every later one.
-        Si, Wj = materialize((Si, mm(Si, U[j], unroll)))
+        Si, Wj = materialize((Si, mm(Si, U[j])))
         Sinv.append(Si)
         W.append(Wj)
     return ThomasFactor(jnp.stack(Sinv), jnp.stack(W), L)
@@ -156,7 +158,7 @@ def thomas_end_response(factor: ThomasFactor, unroll: bool = False):
         return jnp.concatenate([rest, last[None]])
     x = [factor.Sinv[m - 1][:, 2:]]
     for j in range(m - 2, -1, -1):
-        x.append(-mm(factor.W[j], x[-1], unroll))
+        x.append(-mm(factor.W[j], x[-1]))
     return jnp.stack(x[::-1])
 
 
