@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 import jaxhoist as jh  # noqa: E402
 
-from .throughput import throughput, tolerance_cli  # noqa: E402
+from .throughput import split_markdown, step_split, throughput, tolerance_cli  # noqa: E402
 
 HERE = Path(__file__).parent
 P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
@@ -578,8 +578,18 @@ def main(argv=None):
         "each with its date); default: all",
     )
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds allowed per section (default 600)")
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="print the split of one batched step (assembly / factorisation / solves / rest, with XLA's flop "
+        "counts) of a 256-design deviation sweep and a 64-design parameter sweep (--quick: 64 and 8), then "
+        "exit; writes nothing",
+    )
     args = ap.parse_args(argv)
     q = args.quick
+    if args.profile:
+        print("\n".join(split_markdown(step_split(q))))
+        return
     if args.section:  # child process: one section, JSON on stdout
         print(json.dumps(_sections(q)[args.section]()))
         return

@@ -204,15 +204,11 @@ def throughput(quick: bool) -> dict:
     # The split of one batched step: a deviation batch and a parameter batch (the split of one
     # design's step: `jaxhoist simulate --timing`).
     split_cfg = jh.SolverConfig(t_end=t_end, record_every=10)
-    B_dev, B_par = (64, 8) if quick else (256, 64)
-    out["split"] = {
-        f"deviation sweep B = {B_dev}": _split(
-            timing.time_batched_step(P, PROFILE, deviations(B_dev, *TIGHT), split_cfg), B_dev
-        ),
-        f"parameter sweep B = {B_par}": _split(
-            timing.time_batched_step(parameters(B_par), PROFILE, dev1, split_cfg), B_par
-        ),
-    }
+    B_par = 8 if quick else 64
+    out["split"] = step_split(quick)
+    # Where the rows ran: the process's default backend (a GPU only with a GPU build of jaxlib).
+    kinds = [d.platform if d.device_kind == d.platform else f"{d.platform} ({d.device_kind})" for d in jax.devices()]
+    out["devices"] = [f"{kinds.count(k)} x {k}" for k in sorted(set(kinds))]
 
     out["factorisation"] = factorisations(split_cfg, B_par)
     out["load_form"] = load_forms(split_cfg, B_par)
@@ -240,6 +236,37 @@ def throughput(quick: bool) -> dict:
     }
 
     return out
+
+
+def step_split(quick: bool) -> dict:
+    """The split of one batched step (`jaxhoist.timing.time_batched_step`, 2 s runs; quick:
+    0.1 s) of a deviation sweep (B = 256; quick: 64) and a parameter sweep (B = 64; quick: 8)."""
+    cfg = jh.SolverConfig(t_end=0.1 if quick else 2.0, record_every=10)
+    B_dev, B_par = (64, 8) if quick else (256, 64)
+    dev1 = jh.DriveDeviation.paper(xi=5e-4)
+    return {
+        f"deviation sweep B = {B_dev}": _split(
+            timing.time_batched_step(P, PROFILE, deviations(B_dev, *TIGHT), cfg), B_dev
+        ),
+        f"parameter sweep B = {B_par}": _split(timing.time_batched_step(parameters(B_par), PROFILE, dev1, cfg), B_par),
+    }
+
+
+def split_markdown(split: dict) -> list[str]:
+    """The table of `step_split` (per design-step)."""
+    L = [
+        "XLA's cost analysis gives the flops; GFLOP/s = flops of a step over its measured time.",
+        "",
+        "| case | assemble us | factor us | solve us | rest us | step us | kflop/step | GFLOP/s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, s in split.items():
+        u = s["us_per_design_step"]
+        L.append(
+            f"| {name} | {u['assemble']:.2f} | {u['factor']:.2f} | {u['solve_kkt']:.2f} | {u['rest']:.2f} | "
+            f"{u['step']:.2f} | {s['kflop_per_design_step']['step']:.1f} | {s['gflop_per_s']:.2f} |"
+        )
+    return L
 
 
 def _split(t: dict, B: int) -> dict:
@@ -271,6 +298,20 @@ def _comparison(title: str, note: list[str], rows: list[dict], ratio: str, compi
     return L
 
 
+def _devices_note(devices: list[str] | None) -> list[str]:
+    """Where the rows ran, and the GPU column of the benchmark issue when there was no GPU."""
+    if devices is None:  # results from before the devices were recorded
+        return []
+    note = f"Devices: {', '.join(devices)}."
+    if not any(d.split(" x ")[-1].startswith(("gpu", "cuda", "rocm")) for d in devices):
+        note += (
+            " GPU: not measured, no GPU in this run (the GPU column of the benchmark issue, deviation sweeps "
+            "of B = 1024 and 4096 and a parameter sweep of B = 256, needs a machine with one and a GPU build "
+            "of jaxlib)."
+        )
+    return [note, ""]
+
+
 def markdown(t: dict) -> list[str]:
     """The RESULTS.md section of `throughput`."""
     L = [
@@ -284,6 +325,7 @@ def markdown(t: dict) -> list[str]:
         "(`jaxhoist.sweep_devices`, each device running its own share with no communication), each such "
         "row measured right after its one-device row.",
         "",
+        *_devices_note(t.get("devices")),
         "| run | B | cores | us per design-step | design-steps/s | full descents/min | NumPy peer / this | compile s |",
         "|---|---|---|---|---|---|---|---|",
     ]
@@ -295,19 +337,11 @@ def markdown(t: dict) -> list[str]:
         )
     L += [
         "",
-        "### Split of one step (`jaxhoist.timing.time_batched_step`, per design-step)",
+        "### Split of one step (`jaxhoist.timing.time_batched_step`, per design-step; alone: "
+        "`python -m benchmarks --profile`)",
         "",
-        "XLA's cost analysis gives the flops; GFLOP/s = flops of a step over its measured time.",
-        "",
-        "| case | assemble us | factor us | solve us | rest us | step us | kflop/step | GFLOP/s |",
-        "|---|---|---|---|---|---|---|---|",
+        *split_markdown(t["split"]),
     ]
-    for name, s in t["split"].items():
-        u = s["us_per_design_step"]
-        L.append(
-            f"| {name} | {u['assemble']:.2f} | {u['factor']:.2f} | {u['solve_kkt']:.2f} | {u['rest']:.2f} | "
-            f"{u['step']:.2f} | {s['kflop_per_design_step']['step']:.1f} | {s['gflop_per_s']:.2f} |"
-        )
     if "factorisation" in t:
         L += _comparison(
             "Block Thomas against cyclic reduction (the rope factorisation, same runs side by side)",

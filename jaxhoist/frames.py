@@ -118,11 +118,11 @@ def unrolled_factor(ctx: Context) -> bool:
     """Whether the plan's step factorisation is written out (`jaxhoist.kkt.factor` ``unroll``).
 
     Only where every design of a batch owns its factor (a parameter sweep: the elimination's
-    elementwise work is as wide as the batch): there the written-out pivots run 1.08x
-    faster (64 designs; the run compiles in 11.0 s instead of 9.6 s). A single run, and
-    designs sharing their factor, take the looped elimination (a scan over the pivots): as
-    fast, and the smaller program. Measured side by side in one process
-    (benchmarks/RESULTS.md).
+    elementwise work is as wide as the batch): there the written-out pivots run 1.08-1.11x
+    faster (64 designs; the run compiles in 11.0-12.1 s instead of 9.6-10.2 s; two runs side
+    by side in one process, one of them benchmarks/RESULTS.md). A single run, and designs
+    sharing their factor, take the looped elimination (a scan over the pivots): as fast, and
+    the smaller program.
     """
     return ctx.batch_axis is not None and not ctx.shared
 

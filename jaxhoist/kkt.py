@@ -189,7 +189,7 @@ def factor(A: Blocks, dense: bool = False, unroll: bool = False) -> KKTFactor:
 def _apply(cf: CyclicFactor | ThomasFactor, B, unroll: bool = False):
     """Apply either rope factor to ``B`` ``(m, 4, r, *batch)`` (entries major)."""
     if isinstance(cf, ThomasFactor):
-        return thomas_solve(cf, B, unroll)
+        return thomas_solve(cf, B)
     return cyclic_solve(cf, B, unroll)
 
 

@@ -89,9 +89,15 @@ def is_profile(obj) -> bool:
     Returns:
         True when it has kinematics, jump_times, duration, start_length and to_dict.
     """
-    # Looked up without evaluating them: a property such as ``jump_times`` computes arrays.
+    # Looked up without evaluating them (a property such as ``jump_times`` computes arrays);
+    # an object that forwards its attributes (``__getattr__``) is asked the usual way.
     missing = object()
-    return all(inspect.getattr_static(obj, name, missing) is not missing for name in PROFILE_ATTRIBUTES)
+    forwards = inspect.getattr_static(type(obj), "__getattr__", missing) is not missing
+
+    def has(name: str) -> bool:
+        return inspect.getattr_static(obj, name, missing) is not missing or (forwards and hasattr(obj, name))
+
+    return all(has(name) for name in PROFILE_ATTRIBUTES)
 
 
 @pytree_dataclass
@@ -142,8 +148,9 @@ class TrapezoidalProfile:
         return self.phase_times[2]
 
     @property
-    def jump_times(self) -> jnp.ndarray:
-        """Times at which a(t) jumps [s], shape ``(4,)``: 0, t1, t2, t3."""
+    def jump_times(self) -> np.ndarray | jnp.ndarray:
+        """Times at which a(t) jumps [s], shape ``(4,)``: 0, t1, t2, t3 (NumPy when the fields
+        are concrete)."""
         t1, t2, t3, _ = self.phase_times
         xp = np if is_concrete(self) else jnp  # as `phase_times`: no dispatch per operation
         return xp.stack([xp.zeros_like(t1), t1, t2, t3])

@@ -205,10 +205,12 @@ class TabulatedProfile:
         return self.t[-1]
 
     @property
-    def jump_times(self) -> jnp.ndarray:
-        """Shape ``(2,)``: the start (from rest) and the end of the samples [s], where a(t) may jump."""
-        t = np.asarray(self.t) if is_concrete(self.t) else self.t  # concrete: no dispatch per operation
-        return (np if t is not self.t else jnp).stack([t[0], t[-1]])
+    def jump_times(self) -> np.ndarray | jnp.ndarray:
+        """Shape ``(2,)``: the start (from rest) and the end of the samples [s], where a(t) may
+        jump (NumPy when the samples are concrete: no dispatch per operation)."""
+        xp = np if is_concrete(self.t) else jnp
+        t = xp.asarray(self.t)
+        return xp.stack([t[0], t[-1]])
 
     def kinematics(self, t, side: int = 0):
         """Length, velocity and acceleration at time ``t``.

@@ -13,12 +13,14 @@ which pays for its log2(n) depth with extra products and padding; XLA's count at
 Cyclic reduction stays the choice for long ropes, where the n sequential steps of this
 elimination become n kernels.
 
-Two forms of the same arithmetic: a `jax.lax.scan` over the pivots (one copy of a pivot in
-the program; the default) and the pivots written out (``unroll``), for the plans of
-parameter sweeps only (`jaxhoist.frames.unrolled_factor`). Unrolled everywhere, the solves of
-the initial state and of the restarts alone made up a third of a run's program; with the
-loops one run compiles in 10 s instead of 15, a 256-design deviation sweep in 12 s instead
-of 17, at the same speed (measured side by side, 2-core CPU).
+The factorisation comes in two forms of the same arithmetic: a `jax.lax.scan` over the
+pivots (one copy of a pivot in the program; the default) and the pivots written out
+(``unroll``), for the plans of parameter sweeps only (`jaxhoist.frames.unrolled_factor`).
+Written out everywhere, with unrolled products, the factorisations and solves of the initial
+state and of the restarts alone made up a third of a run's program; with the loops one run
+compiled in 10 s instead of 15, a 256-design deviation sweep in 12 s instead of 17, at the
+same speed (measured side by side, 2-core CPU). The solves (`thomas_solve`) are written out
+everywhere, with compact products: a handful of kernels per block, no loop.
 
 Layout "entries major" as in `jaxhoist.tridiagonal`: blocks ``(m, 4, 4, *batch)`` with
 every batch axis (ropes, time steps, designs) minor, so each elementwise operation runs over
@@ -162,40 +164,29 @@ def thomas_end_response(factor: ThomasFactor, unroll: bool = False):
     return jnp.stack(x[::-1])
 
 
-def thomas_solve(factor: ThomasFactor, B, unroll: bool = False):
-    """Solve with a `thomas_factor`: ``B`` ``(m, 4, r, *batch)`` -> X of the same shape.
+def thomas_solve(factor: ThomasFactor, B):
+    """Solve with a `thomas_factor` (either form): ``B`` ``(m, 4, r, *batch)`` -> X of the same shape.
 
     The factor's batch axes broadcast against ``B``'s (one factor, many right-hand sides).
-    ``unroll``: the sweeps written out with unrolled products; False: two unrolled scans
-    (forward and back substitution) with the compact products, a small program (see
-    `thomas_factor`).
+    Forward and back substitution, each written out block by block with compact products.
     """
-    m = B.shape[0]
-    if not unroll:
-        batch = jnp.broadcast_shapes(factor.L.shape[3:], B.shape[3:])
-        zero = jnp.zeros(B.shape[1:3] + batch, B.dtype)
+    batch = jnp.broadcast_shapes(factor.L.shape[3:], B.shape[3:])
+    zero = jnp.zeros(B.shape[1:3] + batch, B.dtype)
 
-        def forward(y_prev, blocks):  # y_j = S_j^-1 (b_j - L_j y_{j-1}), L_0 = 0
-            Lj, Sj, Bj = blocks
-            y = mm(Sj, Bj - mm(Lj, y_prev))
-            return y, y
+    def forward(y_prev, blocks):  # y_j = S_j^-1 (b_j - L_j y_{j-1}), L_0 = 0
+        Lj, Sj, Bj = blocks
+        y = mm(Sj, Bj - mm(Lj, y_prev))
+        return y, y
 
-        def back(x_next, blocks):  # x_j = y_j - W_j x_{j+1}, W_{m-1} = 0
-            Wj, yj = blocks
-            x = yj - mm(Wj, x_next)
-            return x, x
+    def back(x_next, blocks):  # x_j = y_j - W_j x_{j+1}, W_{m-1} = 0
+        Wj, yj = blocks
+        x = yj - mm(Wj, x_next)
+        return x, x
 
-        # Both sweeps unrolled by the scan (the compact products kept): the loop's per-block
-        # bookkeeping (counter, copies, stacking of the outputs) goes, 21 of ~126 kernels of a
-        # step. One design and 64-design parameter sweeps stepped 1.04-1.07x faster, deviation
-        # sweeps the same, compile time the same (three runs side by side, 2-core CPU).
-        _, y_all = jax.lax.scan(forward, zero, (factor.L, factor.Sinv, B), unroll=True)
-        return jax.lax.scan(back, zero, (factor.W, y_all), reverse=True, unroll=True)[1]
-    y: list[jnp.ndarray] = []
-    for j in range(m):
-        rhs = B[j] if j == 0 else B[j] - mm(factor.L[j], y[-1], unroll)
-        y.append(mm(factor.Sinv[j], rhs, unroll))
-    x = [y[-1]]
-    for j in range(m - 2, -1, -1):
-        x.append(y[j] - mm(factor.W[j], x[-1], unroll))
-    return jnp.stack(x[::-1])
+    # Both sweeps unrolled by the scan: a loop's per-block bookkeeping (counter, copies,
+    # stacking of the outputs) was 21 of ~126 kernels of a step. One design and 64-design
+    # parameter sweeps stepped 1.04-1.07x faster, deviation sweeps the same, compile time the
+    # same (three runs side by side, 2-core CPU); unrolled products (`mm` ``unroll``) were
+    # no faster and compile longer.
+    _, y_all = jax.lax.scan(forward, zero, (factor.L, factor.Sinv, B), unroll=True)
+    return jax.lax.scan(back, zero, (factor.W, y_all), reverse=True, unroll=True)[1]

@@ -433,6 +433,15 @@ def test_dict_round_trip_and_jit(profile):
     np.testing.assert_allclose(np.asarray(traced), np.asarray(profile.jump_times), rtol=1e-15, atol=0.0)
 
 
+def test_concrete_jump_times_are_numpy_and_serve_traced_brakes():
+    tab = TabulatedProfile(np.linspace(0.0, 9.0, 10), 50.0 + np.linspace(0.0, 9.0, 10) ** 2)
+    assert isinstance(TrapezoidalProfile().jump_times, np.ndarray) and isinstance(tab.jump_times, np.ndarray)
+    # A brake time under a trace: the base's NumPy jump times meet a traced t_b in jnp.where.
+    stop = lambda t: EmergencyStop(TrapezoidalProfile(), t_trip=t, deceleration=2.0).jump_times
+    np.testing.assert_allclose(np.asarray(jax.jit(stop)(50.0)), np.asarray(stop(50.0)), rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(stop(50.0)), [0.0, 16.0, 50.0, 50.0, 50.0, 58.0], rtol=1e-15)
+
+
 def test_is_profile_does_not_evaluate_properties():
     from jaxhoist.motion import is_profile
 
@@ -441,8 +450,16 @@ def test_is_profile_does_not_evaluate_properties():
         def jump_times(self):
             raise AssertionError("is_profile evaluated jump_times")
 
-    assert is_profile(Probe()) and is_profile(ConstantLength())
+    class Forwarding:  # forwards every attribute to a profile (asked with hasattr)
+        def __init__(self, inner):
+            self.inner = inner
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+    assert is_profile(Probe()) and is_profile(ConstantLength()) and is_profile(Forwarding(ConstantLength()))
     assert not is_profile({"kind": "constant"}) and not is_profile(jh.HoistParams.paper())
+    assert not is_profile(Forwarding({"kind": "constant"}))
     with pytest.raises(TypeError, match="profile must be a motion profile .*got dict"):
         jh.simulate(jh.HoistParams.paper(), {"kind": "constant"}, jh.DriveDeviation.paper())
 

@@ -49,7 +49,7 @@ def test_thomas_solve_against_dense(m, unroll):
     batch, r = 3, 2
     B = np.random.default_rng(100 + m).normal(size=(batch, m, 4, r))
     fac = thomas_factor(*(_entries_major(a) for a in (L, D, U)), unroll=unroll)
-    X = np.moveaxis(np.asarray(thomas_solve(fac, _entries_major(B), unroll)), -1, 0)
+    X = np.moveaxis(np.asarray(thomas_solve(fac, _entries_major(B))), -1, 0)
     ref = np.linalg.solve(dense, B.reshape(batch, m * 4, r)).reshape(batch, m, 4, r)
     np.testing.assert_allclose(X, ref, rtol=1e-12, atol=1e-13)
 
