@@ -1,7 +1,7 @@
 """Throughput of single runs and batch sweeps: ``python -m benchmarks --only throughput``.
 
-Per design-step times, measured side by side in one process after compilation (the second
-call of each compiled function), for one ``simulate``, deviation sweeps (designs differing
+Per design-step times, measured side by side in one process after compilation (the best of
+the later calls of each compiled function, `_first_second`), for one ``simulate``, deviation sweeps (designs differing
 only in ``DriveDeviation``: they share assembly and factorisation) and parameter sweeps
 (designs differing in ``HoistParams`` leaves: per-design work, vectorised across designs), the
 NumPy peer in the same run, the split of one (batched) step from
@@ -30,17 +30,19 @@ TIGHT = (0.0, 5e-4)  # xi range of the tight designs (no rope goes slack)
 SLACK_HEAVY = (1.2e-3, 2e-3)  # xi range of designs whose ropes go slack during the descent
 
 
-def _first_second(fn, repeats: int = 3):
+def _first_second(fn, repeats: int = 3, budget_s: float = 1.0, most: int = 20):
     """``(first call [s], best later call [s])``, each blocked until ready: compile + run, then
-    the best of ``repeats`` runs (the machines are shared: one call can be slowed 2x)."""
+    the best of at least ``repeats`` runs, more (up to ``most``) while they add up to less than
+    ``budget_s`` (the machines are shared: a burst of load can slow a short call 3x)."""
     t0 = time.perf_counter()
     jax.block_until_ready(fn())
     first = time.perf_counter() - t0
-    best = float("inf")
-    for _ in range(repeats):
+    best, spent, count = float("inf"), 0.0, 0
+    while count < repeats or (spent < budget_s and count < most):
         t1 = time.perf_counter()
         jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t1)
+        took = time.perf_counter() - t1
+        best, spent, count = min(best, took), spent + took, count + 1
     return first, best
 
 
