@@ -173,20 +173,29 @@ def _row(kind, B, first, second, steps, cores=1):
     }
 
 
+def numpy_peer_seconds(t_end: float) -> float:
+    """Wall time [s] of the NumPy peer over ``t_end`` [s], in a process of its own: run in this
+    one, its BLAS's idle worker threads slowed the single run timed next 1.6-2.2x (20-28
+    against 12.8 us/step, 2-core CPU)."""
+    code = (
+        "import time; from benchmarks.numpy_peer import Model; t = time.perf_counter(); "
+        f"Model(5).run(t_end={t_end!r}); print(time.perf_counter() - t)"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=Path(__file__).parent.parent
+    )
+    return float(proc.stdout.strip().splitlines()[-1])
+
+
 def throughput(quick: bool) -> dict:
     """All throughput measurements (a JSON-able dict)."""
-    from .numpy_peer import Model
-
     # Long enough that the fixed cost of a call (validation, the initial state) is small.
     t_end = 0.1 if quick else 2.0
     cfg = jh.SolverConfig(t_end=t_end, record_every=10)
     steps = round(t_end / cfg.dt)
     dev1 = jh.DriveDeviation.paper(xi=5e-4)
     out: dict = {"t_end_s": t_end, "steps": steps, "n_elements": cfg.n_elements, "dt_s": cfg.dt}
-
-    t_np = time.perf_counter()
-    Model(5).run(t_end=t_end)
-    out["numpy_us_per_step"] = 1e6 * (time.perf_counter() - t_np) / steps
+    out["numpy_us_per_step"] = 1e6 * numpy_peer_seconds(t_end) / steps
 
     # One device, and (where the process has one CPU device per core, as python -m benchmarks
     # and the command line set up) every core: sweeps shard their designs over the devices.
