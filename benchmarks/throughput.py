@@ -1,10 +1,11 @@
 """Throughput of single runs and batch sweeps: ``python -m benchmarks --only throughput``.
 
 Per design-step times, measured side by side in one process after compilation (the best of
-the later calls of each compiled function, `_first_second`), for one ``simulate``, deviation sweeps (designs differing
-only in ``DriveDeviation``: they share assembly and factorisation) and parameter sweeps
-(designs differing in ``HoistParams`` leaves: per-design work, vectorised across designs), the
-NumPy peer in the same run, the split of one (batched) step from
+the later calls of each compiled function, `_first_second`), for one ``simulate``, deviation
+sweeps (designs differing only in ``DriveDeviation``: they share assembly and factorisation)
+and parameter sweeps (designs differing in ``HoistParams`` leaves: per-design work,
+vectorised across designs), the NumPy peer in the same run (in a process of its own,
+`numpy_peer_seconds`), the split of one (batched) step from
 `jaxhoist.timing.time_batched_step`, the rope factorisations side by side (block Thomas against
 cyclic reduction; unrolled against looped), slack-heavy against tight sweeps over full descents;
 and (a section of its own) the ``jaxhoist tolerance`` command end to end.
@@ -28,6 +29,11 @@ from jaxhoist import timing
 P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
 TIGHT = (0.0, 5e-4)  # xi range of the tight designs (no rope goes slack)
 SLACK_HEAVY = (1.2e-3, 2e-3)  # xi range of designs whose ropes go slack during the descent
+
+
+def split_sizes(quick: bool) -> tuple[int, int]:
+    """Designs of the deviation and the parameter sweep whose steps are split (`step_split`)."""
+    return (64, 8) if quick else (256, 64)
 
 
 def _first_second(fn, repeats: int = 3, budget_s: float = 1.0, most: int = 20):
@@ -215,7 +221,7 @@ def throughput(quick: bool) -> dict:
     # The split of one batched step: a deviation batch and a parameter batch (the split of one
     # design's step: `jaxhoist simulate --timing`).
     split_cfg = jh.SolverConfig(t_end=t_end, record_every=10)
-    B_par = 8 if quick else 64
+    B_par = split_sizes(quick)[1]
     out["split"] = step_split(quick)
     # Where the rows ran: the process's default backend (a GPU only with a GPU build of jaxlib).
     kinds = [d.platform if d.device_kind == d.platform else f"{d.platform} ({d.device_kind})" for d in jax.devices()]
@@ -253,7 +259,7 @@ def step_split(quick: bool) -> dict:
     """The split of one batched step (`jaxhoist.timing.time_batched_step`, 2 s runs; quick:
     0.1 s) of a deviation sweep (B = 256; quick: 64) and a parameter sweep (B = 64; quick: 8)."""
     cfg = jh.SolverConfig(t_end=0.1 if quick else 2.0, record_every=10)
-    B_dev, B_par = (64, 8) if quick else (256, 64)
+    B_dev, B_par = split_sizes(quick)
     dev1 = jh.DriveDeviation.paper(xi=5e-4)
     return {
         f"deviation sweep B = {B_dev}": _split(
