@@ -132,14 +132,14 @@ def factorisations(cfg: jh.SolverConfig, B: int, repeats: int = 5) -> list[dict]
 
 
 def load_forms(cfg: jh.SolverConfig, B: int, repeats: int = 5) -> list[dict]:
-    """The load F - C V - K Q from dense [C | K] rope blocks against the element form
-    (`jaxhoist.frames.dense_load`), `side_by_side`."""
+    """The load F - C V - K Q in the form `jaxhoist.frames.load_form` takes (stacked element
+    blocks for one run, dense blocks for a deviation sweep, the element form for a parameter
+    sweep) against the element form everywhere, `side_by_side`."""
     from jaxhoist import frames
 
-    short = lambda c, ctx: c.n_elements <= frames.DENSE_ROPE_MAX
     choices = {
-        "dense blocks": lambda: _patched(frames, "dense_load", short),
-        "element form": lambda: _patched(frames, "dense_load", lambda c, ctx: False),
+        "chosen form": lambda: contextlib.nullcontext(),
+        "element form": lambda: _patched(frames, "load_form", lambda c, ctx: "blocks"),
     }
     return side_by_side(cfg, B, choices, repeats, deviation_batch=256)
 
@@ -368,15 +368,17 @@ def markdown(t: dict) -> list[str]:
         )
     if "load_form" in t:
         note = [
-            "`jaxhoist.frames.dense_load` takes the dense blocks only for designs sharing their "
-            "parameters (a deviation sweep), the element form otherwise.",
+            "`jaxhoist.frames.load_form` takes the stacked element blocks of [C | K] for one run, the "
+            "dense blocks for designs sharing their parameters (a deviation sweep) and the element form "
+            "(`C @ V + K @ Q` on the element matrices) for a parameter sweep, whose row compares the "
+            "element form with itself (the noise of the measurement).",
             "",
         ]
         L += _comparison(
-            "The load from dense [C | K] blocks against the element form (same runs side by side)",
+            "The load in the form taken against the element form (same runs side by side)",
             note,
             t["load_form"],
-            "dense / element",
+            "taken / element",
         )
     if "factor_form" in t:
         note = [

@@ -109,6 +109,39 @@ def load_matrix(C: Blocks, K: Blocks) -> jnp.ndarray:
     return jnp.concatenate([C.rope_dense(), K.rope_dense()], axis=-1)
 
 
+def stacked_load_matrix(C: Blocks, K: Blocks) -> jnp.ndarray:
+    """The element blocks of [C | K] side by side, ``(..., k, n, 6, 12)``, for `stacked_load`."""
+    return jnp.concatenate([C.ropes, K.ropes], axis=-1)
+
+
+@functools.lru_cache(maxsize=16)
+def assembly_matrix(n: int) -> np.ndarray:
+    """The 0/1 matrix ``(6n, 2N)`` that sums element vectors (element-major, local order) into
+    rope vectors (u then theta): ``sum_to_nodes(el) == el.reshape(..., 6n) @ assembly_matrix(n)``."""
+    per_element = np.zeros((n, 6, 2 * (2 * n + 1)))
+    for j, dofs in enumerate(element_dofs(n)):
+        per_element[j, np.arange(6), dofs] = 1.0
+    A = per_element.reshape(6 * n, -1)
+    A.setflags(write=False)
+    return A
+
+
+def stacked_load(ck, V, Q):
+    """The ropes' C V + K Q ``(k, 2N)`` from `stacked_load_matrix` ``ck`` ``(k, n, 6, 12)`` and
+    the ropes' velocities and displacements ``V``, ``Q`` ``(k, 2N)``.
+
+    Three kernels (one gather of [V | Q], one batched product per element, one product with
+    the constant `assembly_matrix`) instead of the ~14 of ``C @ V + K @ Q`` (two gathers, two
+    products and the static slices, pads and concatenations of `sum_to_nodes`). The
+    assembly matrix has O(n^2) entries: meant for short ropes.
+    """
+    k, n = ck.shape[:2]
+    dofs = element_dofs(n)
+    x = jnp.concatenate([V, Q], axis=-1)[:, np.concatenate([dofs, dofs + V.shape[-1]], axis=-1)]  # (k, n, 12)
+    y = jnp.einsum("knab,knb->kna", ck, x).reshape(k, 6 * n)
+    return y @ assembly_matrix(n)
+
+
 def sum_to_nodes(el):
     """Assemble element vectors ``(..., n, 6)`` into rope vectors ``(..., 2N)`` (u then theta)."""
     return jnp.concatenate([node_sum(el[..., :3]), node_sum(el[..., 3:])], -1)

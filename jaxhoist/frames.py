@@ -19,7 +19,7 @@ import numpy as np
 from . import constraints as cons
 from . import equaliser as eqm
 from ._pytree import is_concrete
-from .assembly import Layout, System, assemble, integral_basis, load_matrix
+from .assembly import Layout, System, assemble, integral_basis, load_matrix, stacked_load_matrix
 from .kkt import DENSE_ROPE_MAX, KKTFactor, factor
 from .newmark import compliance, step_matrix
 from .solver import SolverConfig, coefficients
@@ -50,9 +50,9 @@ class Frame(NamedTuple):
     """Everything time-dependent at one instant: l [m], the system, the rows' b, db/dt,
     d2b/dt2 ``(4k,)`` (``(5k + 1,)`` with an equaliser, its stop targets 0: see
     `jaxhoist.constraints.state_targets`), the upper-end deviation e ``(k,)`` [m], the row compliances, and the
-    `jaxhoist.kkt.KKTFactor` of the step matrix M + gamma' dt C + beta' dt^2 K and, where
-    `dense_load` takes them, the dense [C | K] rope blocks of the load
-    (`jaxhoist.assembly.load_matrix`) (both None when not asked for). They depend on
+    `jaxhoist.kkt.KKTFactor` of the step matrix M + gamma' dt C + beta' dt^2 K and the
+    rope blocks of the load in the `load_form` of the run (`load_blocks`: dense
+    ``(k, 2N, 4N)``, stacked ``(k, n, 6, 12)``, or None) (both None when not asked for). They depend on
     parameters, l, v, a and dt only: under ``vmap`` over drive deviations they are unbatched,
     computed once for the whole batch."""
 
@@ -100,18 +100,48 @@ class Context(NamedTuple):
     split: bool = True
 
 
-def dense_load(cfg: SolverConfig, ctx: Context) -> bool:
-    """Whether the step's load F - C V - K Q uses the dense [C | K] rope blocks (`Frame.ck`).
+#: The forms of the step's load F - C V - K Q (`load_form`).
+LOAD_FORMS = ("dense", "stacked", "blocks")
 
-    Only for short ropes in a batch whose designs share the parameters: the product is then
-    one GEMM across the designs (a 256-design deviation sweep 1.4x faster than with the element
-    form). A single run gains nothing from the dense blocks (their assembly is a scatter-add),
-    and a batch with its own parameters per design would form them per design and step (a
-    scatter-add per design, serial on the CPU) and multiply them with a batched GEMV: the
-    element form is 1.2x faster for one run, 2.0x for a 64-design parameter sweep. Measured
-    side by side in one process (benchmarks/RESULTS.md).
+
+def load_form(cfg: SolverConfig, ctx: Context) -> str:
+    """How the step forms its load F - C V - K Q: the plan's `Frame.ck` and `load_blocks`.
+
+    - "dense": the dense [C | K] rope blocks (`jaxhoist.assembly.load_matrix`), for short
+      ropes in a batch whose designs share the parameters: the product is then one GEMM
+      across the designs (a 256-design deviation sweep 1.4x faster than the element form).
+    - "stacked": the element blocks of [C | K] side by side
+      (`jaxhoist.assembly.stacked_load`), for a single run with short ropes: three kernels
+      a step instead of ~14 (a step 1.05-1.08x faster than "blocks", three runs side by side
+      in one process; 86 -> 72 kernels a step in XLA's profile).
+    - "blocks": ``C @ V + K @ Q`` on the element matrices (`jaxhoist.assembly.Blocks`), for
+      batches that own their parameters (a parameter sweep) and for long ropes. There the
+      other forms would be formed per design and step and read back: the dense blocks with a
+      scatter-add per design (2.0x slower for a 64-design parameter sweep), the stacked ones
+      at 0.98x.
+
+    The dense blocks of a single run cost more than they save (1.2x slower: their assembly is
+    a scatter-add). Measured side by side in one process (benchmarks/RESULTS.md).
     """
-    return cfg.n_elements <= DENSE_ROPE_MAX and ctx.batch_axis is not None and ctx.shared
+    if cfg.n_elements > DENSE_ROPE_MAX:
+        return "blocks"
+    if ctx.batch_axis is None:
+        return "stacked"
+    return "dense" if ctx.shared else "blocks"
+
+
+def load_blocks(system: System, form: str):
+    """`Frame.ck` for `load_form` ``form`` (None for "blocks"); ``system`` may carry leading
+    batch axes (the steps of a plan)."""
+    if form == "dense":
+        lead = system.C.ropes.shape[:-4]
+        dense = load_matrix
+        for _ in lead:
+            dense = jax.vmap(dense)
+        return dense(system.C, system.K)
+    if form == "stacked":
+        return stacked_load_matrix(system.C, system.K)
+    return None
 
 
 def unrolled_factor(ctx: Context) -> bool:
@@ -174,7 +204,7 @@ def frame(params, profile, dev, cfg: SolverConfig, ctx: Context, t, dt, side: in
         db, ddb = jnp.concatenate([db, zero]), jnp.concatenate([ddb, zero])
     system = assemble(params, l, v, a, cfg.n_elements, ctx.basis, cfg.formulation)
     fac = factor(step_matrix(system, dt, co.beta_eff, co.gamma_eff), ctx.shared) if factored else None
-    ck = load_matrix(system.C, system.K) if factored and dense_load(cfg, ctx) else None
+    ck = load_blocks(system, load_form(cfg, ctx)) if factored else None
     return Frame(l, system, b, db, ddb, e, comp, fac, ck)
 
 
@@ -210,6 +240,5 @@ def plans(params, profile, dev, cfg: SolverConfig, ctx: Context, i0, count: int)
     pl = jax.vmap(lambda j: plan(params, profile, dev, cfg, ctx, i0 + j, factored=False))(jnp.arange(count))
     co = coefficients(cfg)
     fac = factor(step_matrix(pl.frame.system, cfg.dt, co.beta_eff, co.gamma_eff), ctx.shared, unrolled_factor(ctx))
-    sys_ = pl.frame.system
-    ck = jax.vmap(load_matrix)(sys_.C, sys_.K) if dense_load(cfg, ctx) else None
+    ck = load_blocks(pl.frame.system, load_form(cfg, ctx))
     return pl._replace(frame=pl.frame._replace(factor=fac, ck=ck))

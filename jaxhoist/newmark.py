@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from .assembly import Blocks, combine
+from .assembly import Blocks, combine, stacked_load
 from .constraints import ConstraintRows
 from .kkt import solve_kkt
 
@@ -156,15 +156,20 @@ def step_matrix(system, dt, beta, gamma):
 def dynamic_load(system, V, Q, ck=None):
     """The load F - C V - K Q ``(D,)`` of the equation of motion.
 
-    ``ck``: optional `jaxhoist.assembly.load_matrix` of (C, K) (``Blocks`` systems): the
-    ropes' part is then one dense product per rope.
+    ``ck``: optional rope blocks of [C | K] (``Blocks`` systems, `jaxhoist.frames.load_blocks`):
+    dense ``(k, 2N, 4N)`` (`jaxhoist.assembly.load_matrix`: one dense product per rope) or
+    stacked element blocks ``(k, n, 6, 12)`` (`jaxhoist.assembly.stacked_load`).
     """
     _, C, K, F = system
     if ck is None:
         return F - C @ V - K @ Q
-    k, P = ck.shape[0], ck.shape[1]
-    VQ = jnp.concatenate([V[: k * P].reshape(k, P), Q[: k * P].reshape(k, P)], axis=1)
-    rope = F[: k * P] - jnp.einsum("kij,kj->ki", ck, VQ).reshape(-1)
+    k = ck.shape[0]
+    P = 2 * (2 * ck.shape[1] + 1) if ck.ndim == 4 else ck.shape[1]
+    Vr, Qr = V[: k * P].reshape(k, P), Q[: k * P].reshape(k, P)
+    if ck.ndim == 4:
+        rope = F[: k * P] - stacked_load(ck, Vr, Qr).reshape(-1)
+    else:
+        rope = F[: k * P] - jnp.einsum("kij,kj->ki", ck, jnp.concatenate([Vr, Qr], axis=1)).reshape(-1)
     return jnp.concatenate([rope, F[k * P :] - C.conv @ V[k * P :] - K.conv @ Q[k * P :]])
 
 

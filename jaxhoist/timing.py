@@ -6,7 +6,7 @@ designs share parameters, once for the whole batch); each step then solves with 
 updates the state. The split measured here follows that structure, per (batched) step:
 
 - ``assemble``: kinematics, deviation and assembly of a plan group, per step;
-- ``factor``: the factorisations (`jaxhoist.kkt.factor`, and the dense load blocks) of
+- ``factor``: the factorisations (`jaxhoist.kkt.factor`, and the load blocks of `jaxhoist.frames.load_blocks`) of
   a plan group, per step;
 - ``solve_kkt``: one structured KKT solve with a given factor (all designs of the batch);
 - ``step``: one step of the driver's loop (plans amortised, recording of every

@@ -60,3 +60,25 @@ def test_element_form_products_and_node_sums_match_dense():
         for i in range(2):
             np.add.at(ref[i], element_dofs(n), el[i])
         np.testing.assert_allclose(np.asarray(sum_to_nodes(el)), ref, rtol=1e-15, atol=1e-15)
+
+
+def test_stacked_load_matches_dense_products():
+    # The stacked [C | K] element blocks of a single run's load: one gather, one product per
+    # element, one product with the 0/1 assembly matrix; compare with the dense matrices.
+    from jaxhoist.assembly import assembly_matrix, element_dofs, stacked_load, stacked_load_matrix
+
+    p = jh.HoistParams.paper()
+    for n in (1, 2, 5):
+        s = assemble(p, 700.0, 8.0, 0.3, n)
+        lay = Layout(2, n)
+        rng = np.random.default_rng(n)
+        V, Q = rng.normal(size=(2, lay.k, lay.per_rope))
+        got = np.asarray(stacked_load(stacked_load_matrix(s.C, s.K), V, Q))
+        Cd, Kd = np.asarray(s.C.rope_dense()), np.asarray(s.K.rope_dense())
+        ref = np.einsum("kij,kj->ki", Cd, V) + np.einsum("kij,kj->ki", Kd, Q)
+        np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
+        A = assembly_matrix(n)
+        assert A.shape == (6 * n, lay.per_rope) and set(np.unique(A)) == {0.0, 1.0}
+        # Each element entry lands on exactly one node; corner nodes receive two elements.
+        np.testing.assert_array_equal(A.sum(axis=1), 1.0)
+        np.testing.assert_array_equal(A.sum(axis=0), np.bincount(element_dofs(n).ravel(), minlength=lay.per_rope))

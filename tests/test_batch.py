@@ -52,8 +52,8 @@ def test_sweep_over_params_leaf(paper_params, paper_profile):
 
 
 def test_parameter_sweep_equals_single_runs(paper_params, paper_profile):
-    # A parameter batch takes the element form of the load (jaxhoist.frames.dense_load), a
-    # single run the dense [C | K] blocks: two code paths, one answer.
+    # A parameter batch takes the element form of the load (jaxhoist.frames.load_form), a
+    # single run the stacked [C | K] element blocks: two code paths, one answer.
     cfg = CFG.replace(t_end=0.5)
     m, qa = jnp.array([18e3, 22e3]), jnp.array([0.9, 1.1]) * paper_params.Qa
     params = jax.vmap(lambda a, b: paper_params.replace(m_c=a, Qa=b))(m, qa)
