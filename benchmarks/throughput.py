@@ -138,7 +138,7 @@ def load_forms(cfg: jh.SolverConfig, B: int, repeats: int = 5) -> list[dict]:
     from jaxhoist import frames
 
     choices = {
-        "chosen form": lambda: contextlib.nullcontext(),
+        "form taken": lambda: contextlib.nullcontext(),
         "element form": lambda: _patched(frames, "load_form", lambda c, ctx: "blocks"),
     }
     return side_by_side(cfg, B, choices, repeats, deviation_batch=256)

@@ -127,8 +127,9 @@ def assembly_matrix(n: int) -> np.ndarray:
 
 
 def stacked_load(ck, V, Q):
-    """The ropes' C V + K Q ``(k, 2N)`` from `stacked_load_matrix` ``ck`` ``(k, n, 6, 12)`` and
-    the ropes' velocities and displacements ``V``, ``Q`` ``(k, 2N)``.
+    """The ropes' C V + K Q ``(k, 2N)`` [N on u rows, N m on theta rows] from
+    `stacked_load_matrix` ``ck`` ``(k, n, 6, 12)`` and the ropes' velocities and displacements
+    ``V``, ``Q`` ``(k, 2N)`` [m/s, rad/s; m, rad] (u then theta, as in `Layout`).
 
     Three kernels (one gather of [V | Q], one batched product per element, one product with
     the constant `assembly_matrix`) instead of the ~14 of ``C @ V + K @ Q`` (two gathers, two

@@ -105,23 +105,25 @@ LOAD_FORMS = ("dense", "stacked", "blocks")
 
 
 def load_form(cfg: SolverConfig, ctx: Context) -> str:
-    """How the step forms its load F - C V - K Q: the plan's `Frame.ck` and `load_blocks`.
+    """How the step forms its load F - C V - K Q (one of `LOAD_FORMS`): `load_blocks`.
 
     - "dense": the dense [C | K] rope blocks (`jaxhoist.assembly.load_matrix`), for short
       ropes in a batch whose designs share the parameters: the product is then one GEMM
-      across the designs (a 256-design deviation sweep 1.4x faster than the element form).
+      across the designs (a 256-design deviation sweep 1.07-1.11x faster than the element
+      form).
     - "stacked": the element blocks of [C | K] side by side
-      (`jaxhoist.assembly.stacked_load`), for a single run with short ropes: three kernels
-      a step instead of ~14 (a step 1.05-1.08x faster than "blocks", three runs side by side
-      in one process; 86 -> 72 kernels a step in XLA's profile).
+      (`jaxhoist.assembly.stacked_load`), for a single run with short ropes: the load is
+      three kernels a step (the step lost 14 of its 86 kernels in XLA's profile) and one
+      design steps 1.05-1.08x faster than with "blocks".
     - "blocks": ``C @ V + K @ Q`` on the element matrices (`jaxhoist.assembly.Blocks`), for
-      batches that own their parameters (a parameter sweep) and for long ropes. There the
-      other forms would be formed per design and step and read back: the dense blocks with a
-      scatter-add per design (2.0x slower for a 64-design parameter sweep), the stacked ones
-      at 0.98x.
+      batches that own their parameters (a parameter sweep) and for long ropes (the other
+      forms are O(n^2)). In a parameter sweep the other forms would be formed per design and
+      step and read back: the dense blocks with a scatter-add per design (2.0x slower for 64
+      designs), the stacked ones 2 % slower.
 
     The dense blocks of a single run cost more than they save (1.2x slower: their assembly is
-    a scatter-add). Measured side by side in one process (benchmarks/RESULTS.md).
+    a scatter-add). Each figure measured side by side in one process (2-core CPU);
+    benchmarks/RESULTS.md compares the form taken with "blocks" for each kind of run.
     """
     if cfg.n_elements > DENSE_ROPE_MAX:
         return "blocks"
@@ -130,13 +132,16 @@ def load_form(cfg: SolverConfig, ctx: Context) -> str:
     return "dense" if ctx.shared else "blocks"
 
 
-def load_blocks(system: System, form: str):
-    """`Frame.ck` for `load_form` ``form`` (None for "blocks"); ``system`` may carry leading
-    batch axes (the steps of a plan)."""
+def load_blocks(system: System, form: str) -> jnp.ndarray | None:
+    """`Frame.ck` for the `load_form` ``form``: the dense blocks ``(..., k, 2N, 4N)``, the
+    stacked element blocks ``(..., k, n, 6, 12)`` or None ("blocks"); ``...``: the leading
+    batch axes of ``system`` (the steps of a plan). Units of C and K (N s/m, N/m and their
+    torsional counterparts)."""
+    if form not in LOAD_FORMS:
+        raise ValueError(f"load form {form!r} is not one of {LOAD_FORMS}")
     if form == "dense":
-        lead = system.C.ropes.shape[:-4]
         dense = load_matrix
-        for _ in lead:
+        for _ in system.C.ropes.shape[:-4]:
             dense = jax.vmap(dense)
         return dense(system.C, system.K)
     if form == "stacked":

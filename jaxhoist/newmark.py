@@ -154,23 +154,26 @@ def step_matrix(system, dt, beta, gamma):
 
 
 def dynamic_load(system, V, Q, ck=None):
-    """The load F - C V - K Q ``(D,)`` of the equation of motion.
+    """The load F - C V - K Q ``(D,)`` of the equation of motion [N, N m].
 
-    ``ck``: optional rope blocks of [C | K] (``Blocks`` systems, `jaxhoist.frames.load_blocks`):
-    dense ``(k, 2N, 4N)`` (`jaxhoist.assembly.load_matrix`: one dense product per rope) or
-    stacked element blocks ``(k, n, 6, 12)`` (`jaxhoist.assembly.stacked_load`).
+    ``ck``: optional rope blocks of [C | K] of one instant, no leading axes (``Blocks``
+    systems, `jaxhoist.frames.load_blocks`): dense ``(k, 2N, 4N)``
+    (`jaxhoist.assembly.load_matrix`: one dense product per rope) or stacked element blocks
+    ``(k, n, 6, 12)`` (`jaxhoist.assembly.stacked_load`), told apart by their rank.
     """
     _, C, K, F = system
     if ck is None:
         return F - C @ V - K @ Q
     k = ck.shape[0]
-    P = 2 * (2 * ck.shape[1] + 1) if ck.ndim == 4 else ck.shape[1]
-    Vr, Qr = V[: k * P].reshape(k, P), Q[: k * P].reshape(k, P)
-    if ck.ndim == 4:
-        rope = F[: k * P] - stacked_load(ck, Vr, Qr).reshape(-1)
-    else:
-        rope = F[: k * P] - jnp.einsum("kij,kj->ki", ck, jnp.concatenate([Vr, Qr], axis=1)).reshape(-1)
-    return jnp.concatenate([rope, F[k * P :] - C.conv @ V[k * P :] - K.conv @ Q[k * P :]])
+    if ck.ndim == 4:  # stacked element blocks
+        P = 2 * (2 * ck.shape[1] + 1)
+        Vr, Qr = V[: k * P].reshape(k, P), Q[: k * P].reshape(k, P)
+        rope = stacked_load(ck, Vr, Qr)
+    else:  # dense blocks
+        P = ck.shape[1]
+        VQ = jnp.concatenate([V[: k * P].reshape(k, P), Q[: k * P].reshape(k, P)], axis=1)
+        rope = jnp.einsum("kij,kj->ki", ck, VQ)
+    return jnp.concatenate([F[: k * P] - rope.reshape(-1), F[k * P :] - C.conv @ V[k * P :] - K.conv @ Q[k * P :]])
 
 
 def step_acceleration(system, rows: ConstraintRows, Qp, Vp, dt, beta, gamma, factor=None, load=None):
