@@ -260,6 +260,8 @@ from jaxhoist import metrics
 mode, t_end = sys.argv[1], (None if sys.argv[2] == "None" else float(sys.argv[2]))
 P, prof = jh.HoistParams.paper(), jh.TrapezoidalProfile()
 def derivative(mode):
+    # "gradient+quick": compiled with jaxhoist's options for programs that compile longer than they run
+    quick, mode = mode.endswith("+quick"), mode.removesuffix("+quick")
     mode, _, checkpoint = mode.partition(":")  # "gradient:segments": reverse mode, nested checkpoints
     cfg = jh.SolverConfig(t_end=t_end, record_every=10, slack="off", checkpoint=checkpoint or "auto")
     def f(x):
@@ -268,9 +270,10 @@ def derivative(mode):
     # d/dx of one input: forward mode carries one tangent through the scan (no checkpoints, no
     # stored steps); reverse mode is the one for many inputs (checkpointed: the forward pass, a
     # recomputation of each record, or two with nested segments, and the backward pass).
-    return jax.jit({"forward": f, "jvp": jax.jacfwd(f), "gradient": jax.grad(f)}[mode])
+    jit = jh.compilation.jit_quick if quick else jax.jit
+    return jit({"forward": f, "jvp": jax.jacfwd(f), "gradient": jax.grad(f)}[mode])
 if mode == "compare":  # every program in this one process, timed in alternation: ratios side by side
-    modes = ("forward", "jvp", "gradient", "gradient:segments")
+    modes = ("forward", "jvp", "gradient", "gradient+quick", "gradient:segments")
     programs = {m: derivative(m).lower(1e-4).compile() for m in modes}
     for p in programs.values():
         jax.block_until_ready(p(1e-4))
@@ -296,14 +299,19 @@ print(json.dumps({"run_s": run, "max_rss_MB": rss(), "compile_rss_MB": after_com
 def gradient(t_end):
     """Memory of each mode in a process of its own; times of all in one process, alternating."""
     out = {}
-    for mode in ("forward", "jvp", "gradient", "gradient:segments", "compare"):
+    for mode in ("forward", "jvp", "gradient", "gradient+quick", "gradient:segments", "compare"):
         proc = subprocess.run(
             [sys.executable, "-c", _GRAD_SCRIPT, mode, str(t_end)], capture_output=True, text=True, check=True
         )
         out[mode] = json.loads(proc.stdout.strip().splitlines()[-1])
     rounds = out["compare"]["rounds_s"]
     # Reverse mode ("auto" checkpoints) keeps the unprefixed keys.
-    for mode, key in (("gradient", ""), ("jvp", "jvp_"), ("gradient:segments", "segments_")):
+    for mode, key in (
+        ("gradient", ""),
+        ("jvp", "jvp_"),
+        ("gradient+quick", "quick_"),
+        ("gradient:segments", "segments_"),
+    ):
         out[mode]["median_s"] = (statistics.median(rounds["forward"]), statistics.median(rounds[mode]))
         out[key + "time_ratio"] = out["compare"]["median_ratio"][mode]
         out[key + "extra_rss_MB"] = out[mode]["max_rss_MB"] - out["forward"]["max_rss_MB"]
@@ -456,6 +464,8 @@ def _md_gradient(res, g):
     L = [f"## Derivative of the smooth imbalance with respect to xi ({g['t_end']})", ""]
     modes = [("forward mode (`jax.jacfwd`, one tangent)", "jvp", "jvp_")] if "jvp" in g else []
     modes += [('reverse mode (`jax.grad`, `checkpoint="auto"`: a state per record)', "gradient", "")]
+    if "gradient+quick" in g:
+        modes += [("the same, compiled with `jaxhoist.compilation.jit_quick`", "gradient+quick", "quick_")]
     if "gradient:segments" in g:
         modes += [
             (
@@ -465,7 +475,7 @@ def _md_gradient(res, g):
             )
         ]
     L += [
-        "Times: all four programs compiled in one process and run in turn, five rounds; the ratio is the median over "
+        "Times: all the programs compiled in one process and run in turn, five rounds; the ratio is the median over "
         "the rounds of each program's time over the forward run's in the same round (medians of the times in "
         "brackets). Memory: each program in a fresh process of its own, as max RSS over the forward run's "
         "(compilation included).",
@@ -483,7 +493,7 @@ def _md_gradient(res, g):
         d = g[mode]
         L += [
             f"| {label} | **{g[key + 'time_ratio']:.2f}x** ({d['median_s'][1]:.1f} s vs "
-            f"{d['median_s'][0]:.1f} s) | **+{g[key + 'extra_rss_MB']:.0f} MB** | "
+            f"{d['median_s'][0]:.1f} s) | **{g[key + 'extra_rss_MB']:+.0f} MB** | "
             f"{d.get('compile_rss_MB', float('nan')):.0f} MB | {d.get('run_rss_MB', float('nan')):.0f} MB | "
             f"{d.get('xla_temp_MB', float('nan')):.1f} MB |"
         ]
@@ -494,7 +504,10 @@ def _md_gradient(res, g):
         "number of inputs, and pays for it with recomputation and a program about three times the forward's to "
         'compile (most of its memory is compilation). With `checkpoint="auto"` a run whose states fit in '
         "`jaxhoist.checkpoints.RECORD_CHECKPOINT_BYTES` (32 MiB; a full descent counts 18 MB of states, XLA keeps 14 MB) recomputes each record "
-        "once; nested segments (any record count, O(sqrt(records)) states) recompute each record twice.",
+        "once; nested segments (any record count, O(sqrt(records)) states) recompute each record twice. "
+        "`jaxhoist.compilation.jit_quick` compiles with XLA's older CPU fusion emitters "
+        "(`jaxhoist.compilation.QUICK_OPTIONS`): the reverse-mode program then compiles in a fraction of the "
+        "memory, at about the same run time.",
     ]
     return L
 
@@ -539,12 +552,17 @@ def _md_targets(res):
         L += [f"| `jaxhoist tolerance --samples 64` end to end | <= 30 s | {res['tolerance']['wall_s']:.0f} s |"]
     if _ok(res, "gradient"):
         g = res["gradient"]
-        fwd = f"forward mode {g['jvp_time_ratio']:.1f}x, +{g['jvp_extra_rss_MB']:.0f} MB; " if "jvp" in g else ""
+        fwd = f"forward mode {g['jvp_time_ratio']:.1f}x, {g['jvp_extra_rss_MB']:+.0f} MB; " if "jvp" in g else ""
         L += [
             f"| derivative d(imbalance)/d(xi) | <= 3x forward, <= 256 MB over forward | {fwd}reverse mode "
-            f"{g['time_ratio']:.1f}x, +{g['extra_rss_MB']:.0f} MB"
+            f"{g['time_ratio']:.1f}x, {g['extra_rss_MB']:+.0f} MB"
             + (
-                f" (nested segments {g['segments_time_ratio']:.1f}x, +{g['segments_extra_rss_MB']:.0f} MB)"
+                f", compiled with `jit_quick` {g['quick_time_ratio']:.1f}x, {g['quick_extra_rss_MB']:+.0f} MB"
+                if "gradient+quick" in g
+                else ""
+            )
+            + (
+                f" (nested segments {g['segments_time_ratio']:.1f}x, {g['segments_extra_rss_MB']:+.0f} MB)"
                 if "gradient:segments" in g
                 else ""
             )
