@@ -114,7 +114,7 @@ def load_form(cfg: SolverConfig, ctx: Context) -> str:
     - "stacked": the element blocks of [C | K] side by side
       (`jaxhoist.assembly.stacked_load`), for a single run with short ropes: the load is
       three kernels a step (the step lost 14 of its 86 kernels in XLA's profile) and one
-      design steps 1.05-1.08x faster than with "blocks".
+      design steps 1.04-1.08x faster than with "blocks" (7 of 8 runs side by side).
     - "blocks": ``C @ V + K @ Q`` on the element matrices (`jaxhoist.assembly.Blocks`), for
       batches that own their parameters (a parameter sweep) and for long ropes (the other
       forms are O(n^2)). In a parameter sweep the other forms would be formed per design and
