@@ -273,7 +273,7 @@ def derivative(mode):
     jit = jh.compilation.jit_quick if quick else jax.jit
     return jit({"forward": f, "jvp": jax.jacfwd(f), "gradient": jax.grad(f)}[mode])
 if mode == "compare":  # every program in this one process, timed in alternation: ratios side by side
-    modes = ("forward", "jvp", "gradient", "gradient+quick", "gradient:segments")
+    modes = ("forward", "jvp", "jvp+quick", "gradient", "gradient+quick", "gradient:segments", "gradient:segments+quick")
     programs = {m: derivative(m).lower(1e-4).compile() for m in modes}
     for p in programs.values():
         jax.block_until_ready(p(1e-4))
@@ -296,22 +296,49 @@ print(json.dumps({"run_s": run, "max_rss_MB": rss(), "compile_rss_MB": after_com
 """
 
 
+#: The derivatives of the gradient section: (mode of `_GRAD_SCRIPT`, key prefix in the results,
+#: row label, short label for the targets table). Reverse mode ("auto" checkpoints) keeps the
+#: unprefixed keys; "+quick": compiled with `jaxhoist.compilation.jit_quick`.
+GRAD_MODES = (
+    ("jvp", "jvp_", "forward mode (`jax.jacfwd`, one tangent)", "forward mode"),
+    (
+        "jvp+quick",
+        "jvp_quick_",
+        "the same, compiled with `jaxhoist.compilation.jit_quick`",
+        "the same with `jit_quick`",
+    ),
+    ("gradient", "", 'reverse mode (`jax.grad`, `checkpoint="auto"`: a state per record)', "reverse mode"),
+    (
+        "gradient+quick",
+        "quick_",
+        "the same, compiled with `jaxhoist.compilation.jit_quick`",
+        "the same with `jit_quick`",
+    ),
+    (
+        "gradient:segments",
+        "segments_",
+        'reverse mode, `checkpoint="segments"` (nested, ~2 sqrt(records) states)',
+        "nested segments",
+    ),
+    (
+        "gradient:segments+quick",
+        "segments_quick_",
+        "the same, compiled with `jaxhoist.compilation.jit_quick`",
+        "the same with `jit_quick`",
+    ),
+)
+
+
 def gradient(t_end):
     """Memory of each mode in a process of its own; times of all in one process, alternating."""
     out = {}
-    for mode in ("forward", "jvp", "gradient", "gradient+quick", "gradient:segments", "compare"):
+    for mode in ("forward", *(m for m, *_ in GRAD_MODES), "compare"):
         proc = subprocess.run(
             [sys.executable, "-c", _GRAD_SCRIPT, mode, str(t_end)], capture_output=True, text=True, check=True
         )
         out[mode] = json.loads(proc.stdout.strip().splitlines()[-1])
     rounds = out["compare"]["rounds_s"]
-    # Reverse mode ("auto" checkpoints) keeps the unprefixed keys.
-    for mode, key in (
-        ("gradient", ""),
-        ("jvp", "jvp_"),
-        ("gradient+quick", "quick_"),
-        ("gradient:segments", "segments_"),
-    ):
+    for mode, key, *_ in GRAD_MODES:
         out[mode]["median_s"] = (statistics.median(rounds["forward"]), statistics.median(rounds[mode]))
         out[key + "time_ratio"] = out["compare"]["median_ratio"][mode]
         out[key + "extra_rss_MB"] = out[mode]["max_rss_MB"] - out["forward"]["max_rss_MB"]
@@ -462,18 +489,7 @@ def _md_gradient(res, g):
     """The derivative d(imbalance)/d(xi) of one input, in reverse mode (`jax.grad`, checkpointed) and,
     where measured, forward mode (`jax.jacfwd`)."""
     L = [f"## Derivative of the smooth imbalance with respect to xi ({g['t_end']})", ""]
-    modes = [("forward mode (`jax.jacfwd`, one tangent)", "jvp", "jvp_")] if "jvp" in g else []
-    modes += [('reverse mode (`jax.grad`, `checkpoint="auto"`: a state per record)', "gradient", "")]
-    if "gradient+quick" in g:
-        modes += [("the same, compiled with `jaxhoist.compilation.jit_quick`", "gradient+quick", "quick_")]
-    if "gradient:segments" in g:
-        modes += [
-            (
-                'reverse mode, `checkpoint="segments"` (nested, ~2 sqrt(records) states)',
-                "gradient:segments",
-                "segments_",
-            )
-        ]
+    modes = [(label, mode, key) for mode, key, label, _ in GRAD_MODES if mode in g]
     L += [
         "Times: all the programs compiled in one process and run in turn, five rounds; the ratio is the median over "
         "the rounds of each program's time over the forward run's in the same round (medians of the times in "
@@ -504,11 +520,13 @@ def _md_gradient(res, g):
         "number of inputs, and pays for it with recomputation and a program about three times the forward's to "
         'compile (most of its memory is compilation). With `checkpoint="auto"` a run whose states fit in '
         "`jaxhoist.checkpoints.RECORD_CHECKPOINT_BYTES` (32 MiB; a full descent counts 18 MB of states, XLA keeps 14 MB) recomputes each record "
-        "once; nested segments (any record count, O(sqrt(records)) states) recompute each record twice. "
-        "`jaxhoist.compilation.jit_quick` compiles with XLA's older CPU fusion emitters "
-        "(`jaxhoist.compilation.QUICK_OPTIONS`): the reverse-mode program then compiles in a fraction of the "
-        "memory, at about the same run time.",
+        "once; nested segments (any record count, O(sqrt(records)) states) recompute each record twice.",
     ]
+    if any(mode.endswith("+quick") for _, mode, _ in modes):
+        L[-1] += (
+            " `jaxhoist.compilation.jit_quick` compiles with XLA's older CPU fusion emitters "
+            "(`jaxhoist.compilation.QUICK_OPTIONS`): the derivatives then compile in a fraction of the memory."
+        )
     return L
 
 
@@ -552,22 +570,12 @@ def _md_targets(res):
         L += [f"| `jaxhoist tolerance --samples 64` end to end | <= 30 s | {res['tolerance']['wall_s']:.0f} s |"]
     if _ok(res, "gradient"):
         g = res["gradient"]
-        fwd = f"forward mode {g['jvp_time_ratio']:.1f}x, {g['jvp_extra_rss_MB']:+.0f} MB; " if "jvp" in g else ""
-        L += [
-            f"| derivative d(imbalance)/d(xi) | <= 3x forward, <= 256 MB over forward | {fwd}reverse mode "
-            f"{g['time_ratio']:.1f}x, {g['extra_rss_MB']:+.0f} MB"
-            + (
-                f", compiled with `jit_quick` {g['quick_time_ratio']:.1f}x, {g['quick_extra_rss_MB']:+.0f} MB"
-                if "gradient+quick" in g
-                else ""
-            )
-            + (
-                f" (nested segments {g['segments_time_ratio']:.1f}x, {g['segments_extra_rss_MB']:+.0f} MB)"
-                if "gradient:segments" in g
-                else ""
-            )
-            + " |"
-        ]
+        measured = "; ".join(
+            f"{short} {g[key + 'time_ratio']:.1f}x, {g[key + 'extra_rss_MB']:+.0f} MB"
+            for mode, key, _, short in GRAD_MODES
+            if mode in g
+        )
+        L += [f"| derivative d(imbalance)/d(xi) | <= 3x forward, <= 256 MB over forward | {measured} |"]
     return L
 
 

@@ -14,6 +14,10 @@ whose compilation is a large part of the command: its basis and verification swe
 (`jaxhoist.superposition.basis_responses`) and its evaluations on the basis, which ran at the
 same speed compiled either way (side by side, the P95 and its derivative over 64 drums: 7.8 ms
 a call compiled the older way, 8.3 ms the current way) and compiled in 0.2 s instead of 0.5 s.
+Derivatives of whole descents, whose compilation is most of their memory, take them too: the
+forward-mode programs of the one-variable tolerance searches (`jaxhoist.roots.slope_program`:
+time stepping included, at the same run time) and, through `jit_quick`, a user's derivative
+(README: reverse mode over a full descent compiled in 275 MB instead of 915 MB).
 
 The options are XLA debug options (``jax.jit(..., compiler_options=...)``): they apply to the
 program being compiled only, not to a user's own programs. A program of yours that calls

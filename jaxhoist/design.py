@@ -1,8 +1,9 @@
 """Drum tolerance design: the largest tolerable radius error, and joint tolerance allocation.
 
-Both use gradients of the simulation. ``max_tolerable_xi`` runs a safeguarded Newton
-iteration on the smooth tension-imbalance metric with exact derivatives by forward-mode
-differentiation (``jax.jvp``) through the whole descent. ``allocate_tolerances`` exploits
+Both use gradients of the simulation. ``max_tolerable_xi`` (`jaxhoist.xi_tolerance`,
+re-exported here) runs a safeguarded Newton iteration on the smooth tension-imbalance metric
+with exact derivatives by forward-mode differentiation (``jax.jvp``) through the whole
+descent. ``allocate_tolerances`` exploits
 that with tight ropes the model is *linear* in the drive deviation: e_i(t) is linear in
 (xi_i, kappa_i cos alpha_i, kappa_i sin alpha_i), so the tension history of any drum sample is
 an exact superposition of 3k + 1 simulated basis responses (`jaxhoist.superposition`, whose
@@ -28,11 +29,8 @@ from . import equaliser as eqm
 from . import limits, metrics
 from .batch import sweep
 from .compilation import LazyJit, jit_quick, quick_options
-from .deviation import DriveDeviation
-from .driver import simulate
 from .motion import TrapezoidalProfile
 from .params import HoistParams
-from .roots import largest_feasible
 from .solver import SolverConfig
 
 # The superposition tools, re-exported (``design.superpose`` etc., as before the split).
@@ -43,125 +41,19 @@ from .superposition import (
     check_basis,
     draw_sets,
     drum_deviations,
-    drum_imbalance,
     reported_values,
     sample_p95,
-    superposable,
 )
 from .superposition import TensionHistory as TensionHistory
+from .superposition import drum_imbalance as drum_imbalance
+from .superposition import superposable as superposable
 from .superposition import superpose as superpose
 from .superposition import uniform_draws as uniform_draws
 
-
-class XiTolerance(NamedTuple):
-    """Result of `max_tolerable_xi`.
-
-    xi: largest radius-error coefficient of rope 2 [-] (None when even xi = 0 violates the
-    limit); feasible: whether the limit can be met; imbalance_at_zero [-]; iterations;
-    history: list of (xi, smooth imbalance) evaluated; message: a sentence for people.
-    """
-
-    xi: float | None
-    feasible: bool
-    imbalance_at_zero: float
-    iterations: int
-    history: list
-    message: str
-
-
-def radius_error_deviation(xi, kappa_s, k: int) -> DriveDeviation:
-    """The paper's drum deviation with radius error ``xi`` on the radius-error rope, round drums
-    of out-of-roundness ``kappa_s`` with lobes n_i = i and alpha = 0.
-
-    Every field has the per-rope shape ``(k,)`` (as `DriveDeviation.paper`), so that
-    ``jax.vmap`` over ``xi`` gives ``(B, k)`` batches that `jaxhoist.sweep` reads as batched.
-    """
-    return DriveDeviation.paper(xi=xi, kappa_s=kappa_s, n_ropes=k)
-
-
-def max_tolerable_xi(
-    limit: float = 0.10,
-    kappa_s: float = 0.0,
-    params: HoistParams | None = None,
-    profile=None,
-    config: SolverConfig = DESIGN_CONFIG,
-    settle: float = metrics.SETTLE,
-    xi_max: float = 0.01,
-    rtol: float = 1e-4,
-    max_iter: int = 30,
-    basis=None,
-) -> XiTolerance:
-    """Largest xi (rope 2) whose peak tension imbalance stays within ``limit`` [-].
-
-    Safeguarded Newton on f(xi) = smooth imbalance(xi) - limit (`jaxhoist.roots.largest_feasible`):
-    Newton steps from exact derivatives (``jax.jvp`` through the simulation), kept inside a
-    bracket [lo, hi] with f(lo) <= 0 < f(hi) and replaced by bisection when they leave it.
-    Stops when the bracket or the step is below ``rtol`` relative, or |f| < rtol * limit.
-    With an equaliser (``params.equaliser``) the imbalance is that of the equalised hoist.
-
-    ``basis``: the `basis_responses` of the same hoist, profile and ``config`` with slack "off"
-    (no equaliser): each evaluation is then an exact superposition (the model is linear in the
-    deviation) instead of a descent, with the same result to round-off and no compilation of
-    the simulation's forward-mode program (``jaxhoist tolerance`` shares its allocation's basis).
-    """
-    if not (isinstance(limit, (int, float)) and 0 < limit < 1):
-        raise ValueError(f"limit = {limit!r} must be a fraction in (0, 1), e.g. 0.10 for 10 %")
-    params = HoistParams.paper() if params is None else params
-    profile = TrapezoidalProfile() if profile is None else profile
-    k = params.n_ropes
-
-    if basis is None:
-
-        def f(xi):
-            res = simulate(params, profile, radius_error_deviation(xi, kappa_s, k), config)
-            return metrics.tension_imbalance(res, smooth=True, settle=settle) - limit
-
-    else:
-        if not superposable(params, config):
-            raise ValueError(
-                "max_tolerable_xi(basis=...) superposes tight, linear responses: it needs "
-                f'config.slack = "off" (got {config.slack!r}) and no equaliser (its stops are not linear)'
-            )
-        check_basis(basis, k)
-
-        @jax.jit
-        def f(xi):
-            dev = radius_error_deviation(xi, kappa_s, k)
-            return drum_imbalance(basis, dev.xi[None], dev.kappa_s[None], dev.alpha[None], settle)[0] - limit
-
-    root = largest_feasible(f, xi_max, rtol, max_iter, limit)
-    history = [(x, v + limit) for x, v in root.history]
-    at_zero = root.f0 + limit
-    if root.status == "infeasible":
-        return XiTolerance(
-            None,
-            False,
-            at_zero,
-            1,
-            history,
-            f"even xi = 0 gives a peak imbalance of {100 * at_zero:.1f} % > {100 * limit:.1f} %: "
-            "the out-of-roundness alone violates the limit; allocate tolerances jointly "
-            "(jaxhoist.design.allocate_tolerances)",
-        )
-    if root.status == "x_max":
-        return XiTolerance(
-            xi_max,
-            True,
-            at_zero,
-            root.iterations,
-            history,
-            f"the imbalance stays below {100 * limit:.1f} % up to xi_max = {xi_max:g}",
-        )
-    xi = root.x
-    return XiTolerance(
-        xi,
-        True,
-        at_zero,
-        root.iterations,
-        history,
-        f"xi <= {xi:.4g} keeps the peak imbalance within {100 * limit:.1f} % "
-        f"(radius error of {1e3 * xi * float(params.R):.2f} mm on R = {float(params.R):g} m)",
-    )
+# The search of one drum's radius error, re-exported (``design.max_tolerable_xi`` etc.).
+from .xi_tolerance import XiTolerance as XiTolerance
+from .xi_tolerance import max_tolerable_xi as max_tolerable_xi
+from .xi_tolerance import radius_error_deviation as radius_error_deviation
 
 
 class ToleranceAllocation(NamedTuple):

@@ -1,8 +1,10 @@
 """Largest feasible value of a scalar design variable: safeguarded Newton with exact slopes.
 
-Shared by the tolerance searches (`jaxhoist.design.max_tolerable_xi`,
+Shared by the tolerance searches (`jaxhoist.xi_tolerance.max_tolerable_xi`,
 `jaxhoist.stroke_design.max_stroke_xi`): f(x) is a simulated metric minus its limit, increasing
-in x, differentiable by ``jax.jvp`` through the whole simulation.
+in x, differentiable by ``jax.jvp`` through the whole simulation. The searches give
+`largest_feasible` the value and slope of f from one forward-mode program per configuration
+(`slope_program`), compiled once and reused by every evaluation and every call.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .compilation import jit_quick
+from .compilation import LazyJit
 
 
 class Root(NamedTuple):
@@ -31,28 +33,46 @@ class Root(NamedTuple):
     status: str
 
 
-def largest_feasible(f: Callable, x_max: float, rtol: float, max_iter: int, scale: float) -> Root:
+def slope_program(fn: Callable, static_argnames: tuple[str, ...] = ()) -> LazyJit:
+    """``(x, *args, **static) -> (fn(x, *args, **static), d fn / dx)`` (forward mode) as one
+    program, compiled with the options of programs that compile longer than they run
+    (`jaxhoist.compilation.LazyJit`): over a full descent the forward-mode program then takes
+    about a quarter of the compile memory at the same run time. Define it once, at module
+    level, so that every call with inputs of the same shapes reuses it; ``fn`` is traced, so
+    checks that need concrete values (e.g. `jaxhoist.metrics.settled`) do not run inside it.
+    """
+
+    def value_and_slope(x, *args, **static):
+        return jax.jvp(lambda y: fn(y, *args, **static), (x,), (jnp.ones_like(x),))
+
+    value_and_slope.__name__ = f"slope_of_{getattr(fn, '__name__', 'f')}"
+    return LazyJit(value_and_slope, static_argnames=static_argnames)
+
+
+def eager_slopes(f: Callable) -> Callable:
+    """``x -> (f(x), f'(x))`` as floats by ``jax.jvp`` of ``f`` (a cheap, jitted ``f``)."""
+
+    def value_and_slope(x):
+        val, slope = jax.jvp(f, (jnp.float64(x),), (jnp.float64(1.0),))
+        return float(val), float(slope)
+
+    return value_and_slope
+
+
+def largest_feasible(value_and_slope: Callable, x_max: float, rtol: float, max_iter: int, scale: float) -> Root:
     """Largest x in [0, ``x_max``] with f(x) <= 0, for an increasing f.
 
-    Newton steps from exact slopes (``jax.jvp`` of ``f``), kept inside a bracket [lo, hi] with
-    f(lo) <= 0 < f(hi) and replaced by bisection when they leave it; until an upper bracket is
-    found the step at most doubles x. Stops when the bracket or the step is below ``rtol``
-    relative, or |f| < ``rtol`` * ``scale`` (the size of the limit f is measured against).
+    Newton steps from exact slopes, kept inside a bracket [lo, hi] with f(lo) <= 0 < f(hi)
+    and replaced by bisection when they leave it; until an upper bracket is found the step at
+    most doubles x. Stops when the bracket or the step is below ``rtol`` relative, or |f| <
+    ``rtol`` * ``scale`` (the size of the limit f is measured against).
 
     Args:
-        f: Scalar function of a float64 scalar (jvp-differentiable).
+        value_and_slope: ``x -> (f(x), f'(x))`` as floats, for a float x (`eager_slopes`, or
+            a `slope_program` called on the search's other inputs).
         x_max: Upper end of the search [units of x]. rtol: Relative tolerance.
         max_iter: Most evaluations after f(0). scale: Scale of f for the |f| test.
     """
-
-    # One program for every evaluation, compiled with the options of programs that compile
-    # longer than they run (`jaxhoist.compilation`): a full descent's forward-mode program then
-    # takes about a quarter of the compile memory at the same run time.
-    program = jit_quick(lambda x: jax.jvp(f, (x,), (jnp.ones_like(x),)))
-
-    def value_and_slope(x):
-        val, slope = program(jnp.float64(x))
-        return float(val), float(slope)
 
     f0, s0 = value_and_slope(0.0)
     history = [(0.0, f0)]

@@ -3,7 +3,7 @@
 With a tension equaliser (docs/equaliser.md) a drum radius error xi no longer shows as a
 tension imbalance while the cylinders have stroke left: it is taken up as piston travel
 y_i. `max_stroke_xi` finds the largest xi (rope 2) whose peak |y_i| stays within the stroke,
-by the same safeguarded Newton as `jaxhoist.design.max_tolerable_xi`
+by the same safeguarded Newton as `jaxhoist.xi_tolerance.max_tolerable_xi`
 (`jaxhoist.roots.largest_feasible`, exact ``jax.jvp`` slopes through the simulation).
 """
 
@@ -14,12 +14,13 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from . import equaliser as eqm
-from .design import DESIGN_CONFIG, radius_error_deviation
-from .driver import simulate
+from .driver import simulate, simulated_time
 from .motion import TrapezoidalProfile
 from .params import HoistParams
-from .roots import largest_feasible
+from .roots import largest_feasible, slope_program
 from .solver import SolverConfig
+from .superposition import DESIGN_CONFIG
+from .xi_tolerance import radius_error_deviation
 
 
 class StrokeTolerance(NamedTuple):
@@ -37,6 +38,15 @@ class StrokeTolerance(NamedTuple):
     history: list
     stroke: float
     message: str
+
+
+def peak_stroke(xi, params, profile, kappa_s, config: SolverConfig):
+    """The peak cylinder stroke max_t,i |y_i| [m] of one descent with radius error xi on rope 2."""
+    return eqm.peak_stroke(simulate(params, profile, radius_error_deviation(xi, kappa_s, params.n_ropes), config))
+
+
+#: Value and xi-slope of `peak_stroke`: one program per configuration.
+stroke_slope = slope_program(peak_stroke, static_argnames=("config",))
 
 
 def max_stroke_xi(
@@ -73,13 +83,14 @@ def max_stroke_xi(
     if not allowed > 0:
         raise ValueError(f"stroke - margin = {allowed:g} m must be > 0")
     profile = TrapezoidalProfile() if profile is None else profile
-    free, k = eqm.unlimited(params), params.n_ropes
+    free = eqm.unlimited(params)
+    fixed = config.replace(t_end=simulated_time(profile, config))  # static: the profile is an input
 
-    def f(xi):
-        res = simulate(free, profile, radius_error_deviation(xi, kappa_s, k), config)
-        return eqm.peak_stroke(res) - allowed
+    def value_and_slope(xi):
+        val, slope = stroke_slope(jnp.float64(xi), free, profile, jnp.float64(kappa_s), config=fixed)
+        return float(val) - allowed, float(slope)
 
-    root = largest_feasible(f, xi_max, rtol, max_iter, allowed)
+    root = largest_feasible(value_and_slope, xi_max, rtol, max_iter, allowed)
     history = [(x, v + allowed) for x, v in root.history]
     at_zero = root.f0 + allowed
     if root.status == "infeasible":

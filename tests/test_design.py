@@ -6,51 +6,11 @@ import numpy as np
 import pytest
 
 import jaxhoist as jh
-from jaxhoist import design, metrics
+from jaxhoist import design
 
 # A 10 s horizon keeps CI fast; the full descent is the default of the API and the CLI.
 CFG = design.DESIGN_CONFIG.replace(t_end=10.0)
 P, PROFILE = jh.HoistParams.paper(), jh.TrapezoidalProfile()
-
-
-def _hard_imbalance(xis):
-    devs = jax.vmap(lambda x: design.radius_error_deviation(x, 0.0, 2))(jnp.asarray(xis))
-    return np.asarray(metrics.tension_imbalance(jh.sweep(P, PROFILE, devs, CFG.replace(slack="hard"))))
-
-
-@pytest.mark.slow
-def test_max_tolerable_xi_agrees_with_sweep_and_bisection():
-    res = design.max_tolerable_xi(0.10, kappa_s=0.0, config=CFG)
-    assert res.feasible and res.iterations <= 8
-    grid = np.linspace(0.0, 4e-4, 5)
-    imb = _hard_imbalance(grid)
-    assert np.all(np.diff(imb) > 0)
-    j = int(np.argmax(imb > 0.10))
-    lo, hi = grid[j - 1], grid[j]
-    # Multisection on the hard metric, five points a round in the grid's compiled batch:
-    # bracket 1e-4 / 6^3 < 5e-7 (< 0.5 % of xi).
-    for _ in range(3):
-        inner = np.linspace(lo, hi, 7)[1:-1]
-        within = int(np.sum(_hard_imbalance(inner) <= 0.10))  # increasing in xi: the first ones
-        lo, hi = [lo, *inner][within], [*inner, hi][within]
-    ref = 0.5 * (lo + hi)
-    assert abs(res.xi - ref) <= 0.01 * ref, (res.xi, ref)
-    # The same Newton on superposed basis responses (slack off: the model is linear in xi):
-    # the same iterates to round-off, without a forward-mode descent.
-    basis = design.basis_responses(P, PROFILE, CFG)
-    fast = design.max_tolerable_xi(0.10, kappa_s=0.0, config=CFG, basis=basis)
-    assert fast.iterations == res.iterations
-    np.testing.assert_allclose(fast.xi, res.xi, rtol=1e-9)
-    np.testing.assert_allclose([v for _, v in fast.history], [v for _, v in res.history], rtol=1e-9, atol=1e-12)
-    with pytest.raises(ValueError, match='slack = "off"'):
-        design.max_tolerable_xi(0.10, config=CFG.replace(slack="hard"), basis=basis)
-
-
-def test_infeasible_limit_is_reported():
-    cfg = CFG.replace(t_end=10.0)
-    res = design.max_tolerable_xi(0.005, kappa_s=1e-3, config=cfg)
-    assert not res.feasible and res.xi is None and "xi = 0" in res.message
-    assert res.imbalance_at_zero > 0.005
 
 
 def test_scaled_basis_equals_the_unit_basis_and_falls_back_when_slack(monkeypatch):
