@@ -273,7 +273,7 @@ def derivative(mode):
     jit = jh.compilation.jit_quick if quick else jax.jit
     return jit({"forward": f, "jvp": jax.jacfwd(f), "gradient": jax.grad(f)}[mode])
 if mode == "compare":  # every program in this one process, timed in alternation: ratios side by side
-    modes = ("forward", "jvp", "jvp+quick", "gradient", "gradient+quick", "gradient:segments", "gradient:segments+quick")
+    modes = ("forward", *sys.argv[3].split(","))  # `GRAD_MODES`
     programs = {m: derivative(m).lower(1e-4).compile() for m in modes}
     for p in programs.values():
         jax.block_until_ready(p(1e-4))
@@ -334,7 +334,10 @@ def gradient(t_end):
     out = {}
     for mode in ("forward", *(m for m, *_ in GRAD_MODES), "compare"):
         proc = subprocess.run(
-            [sys.executable, "-c", _GRAD_SCRIPT, mode, str(t_end)], capture_output=True, text=True, check=True
+            [sys.executable, "-c", _GRAD_SCRIPT, mode, str(t_end), ",".join(m for m, *_ in GRAD_MODES)],
+            capture_output=True,
+            text=True,
+            check=True,
         )
         out[mode] = json.loads(proc.stdout.strip().splitlines()[-1])
     rounds = out["compare"]["rounds_s"]

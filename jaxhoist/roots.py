@@ -39,7 +39,8 @@ def slope_program(fn: Callable, static_argnames: tuple[str, ...] = ()) -> LazyJi
     (`jaxhoist.compilation.LazyJit`): over a full descent the forward-mode program then takes
     about a quarter of the compile memory at the same run time. Define it once, at module
     level, so that every call with inputs of the same shapes reuses it; ``fn`` is traced, so
-    checks that need concrete values (e.g. `jaxhoist.metrics.settled`) do not run inside it.
+    checks that need concrete values (e.g. `jaxhoist.metrics.settled`) do not run inside it:
+    run them before. Static arguments are passed by keyword; the result is two 0-d arrays.
     """
 
     def value_and_slope(x, *args, **static):
@@ -69,7 +70,8 @@ def largest_feasible(value_and_slope: Callable, x_max: float, rtol: float, max_i
 
     Args:
         value_and_slope: ``x -> (f(x), f'(x))`` as floats, for a float x (`eager_slopes`, or
-            a `slope_program` called on the search's other inputs).
+            a `slope_program` called on the search's other inputs, its two 0-d arrays made
+            floats and the limit subtracted).
         x_max: Upper end of the search [units of x]. rtol: Relative tolerance.
         max_iter: Most evaluations after f(0). scale: Scale of f for the |f| test.
     """

@@ -14,13 +14,12 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from . import equaliser as eqm
-from .driver import simulate, simulated_time
 from .motion import TrapezoidalProfile
 from .params import HoistParams
 from .roots import largest_feasible, slope_program
 from .solver import SolverConfig
 from .superposition import DESIGN_CONFIG
-from .xi_tolerance import radius_error_deviation
+from .xi_tolerance import descent, descent_config
 
 
 class StrokeTolerance(NamedTuple):
@@ -40,13 +39,14 @@ class StrokeTolerance(NamedTuple):
     message: str
 
 
-def peak_stroke(xi, params, profile, kappa_s, config: SolverConfig):
-    """The peak cylinder stroke max_t,i |y_i| [m] of one descent with radius error xi on rope 2."""
-    return eqm.peak_stroke(simulate(params, profile, radius_error_deviation(xi, kappa_s, params.n_ropes), config))
+def peak_stroke(xi, params, profile, kappa_s, config: SolverConfig, split: bool):
+    """The peak cylinder stroke max_t,i |y_i| [m] of a `jaxhoist.xi_tolerance.descent` with
+    radius error ``xi`` [-] on rope 2 and drums of out-of-roundness ``kappa_s`` [-]."""
+    return eqm.peak_stroke(descent(xi, params, profile, kappa_s, config, split))
 
 
-#: Value and xi-slope of `peak_stroke`: one program per configuration.
-stroke_slope = slope_program(peak_stroke, static_argnames=("config",))
+#: Value and xi-slope of `peak_stroke`: one program per configuration and split (by keyword).
+stroke_slope = slope_program(peak_stroke, static_argnames=("config", "split"))
 
 
 def max_stroke_xi(
@@ -84,10 +84,10 @@ def max_stroke_xi(
         raise ValueError(f"stroke - margin = {allowed:g} m must be > 0")
     profile = TrapezoidalProfile() if profile is None else profile
     free = eqm.unlimited(params)
-    fixed = config.replace(t_end=simulated_time(profile, config))  # static: the profile is an input
+    fixed, split = descent_config(free, profile, kappa_s, config)
 
     def value_and_slope(xi):
-        val, slope = stroke_slope(jnp.float64(xi), free, profile, jnp.float64(kappa_s), config=fixed)
+        val, slope = stroke_slope(jnp.float64(xi), free, profile, jnp.float64(kappa_s), config=fixed, split=split)
         return float(val) - allowed, float(slope)
 
     root = largest_feasible(value_and_slope, xi_max, rtol, max_iter, allowed)

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from . import metrics
+from .compilation import jit_quick
 from .deviation import DriveDeviation
-from .driver import simulate, simulated_time
+from .driver import advance, check_inputs, finish, n_records, simulated_time, split_needed, start
 from .motion import TrapezoidalProfile
 from .params import HoistParams
 from .roots import eager_slopes, largest_feasible, slope_program
@@ -50,14 +50,35 @@ def radius_error_deviation(xi, kappa_s, k: int) -> DriveDeviation:
     return DriveDeviation.paper(xi=xi, kappa_s=kappa_s, n_ropes=k)
 
 
-def smooth_imbalance(xi, params, profile, kappa_s, config: SolverConfig, settle: float):
-    """The smooth peak imbalance [-] of one descent with radius error xi on rope 2."""
-    res = simulate(params, profile, radius_error_deviation(xi, kappa_s, params.n_ropes), config)
-    return metrics.tension_imbalance(res, smooth=True, settle=settle)
+def descent_config(params, profile, kappa_s, config: SolverConfig) -> tuple[SolverConfig, bool]:
+    """``(config, split)`` of the descents of a search, with the inputs checked as `simulate`
+    checks them (`jaxhoist.driver.check_inputs`), while the profile is concrete: inside the
+    search's program it is an input (traced), where the checks cannot run, the run's length
+    is not known (here: ``t_end`` set) and a split branch would be compiled in whether or not
+    a jump of a(t) falls inside a step (``split``, `jaxhoist.driver.split_needed`)."""
+    fixed = config.replace(t_end=simulated_time(profile, config))
+    check_inputs(params, profile, radius_error_deviation(0.0, kappa_s, params.n_ropes), fixed)
+    return fixed, split_needed(profile, fixed)
 
 
-#: Value and xi-slope of `smooth_imbalance`: one program per configuration and settle time.
-imbalance_slope = slope_program(smooth_imbalance, static_argnames=("config", "settle"))
+def descent(xi, params, profile, kappa_s, config: SolverConfig, split: bool):
+    """The `jaxhoist.Result` of one descent with radius error ``xi`` [-] on rope 2 and drums of
+    out-of-roundness ``kappa_s`` [-], inside a search's program (``config`` and ``split`` from
+    `descent_config`): `simulate`'s initial state, steps and records."""
+    dev = radius_error_deviation(xi, kappa_s, params.n_ropes)
+    state, rec0 = start(params, profile, dev, config)
+    _, recs = advance(params, profile, dev, config, state, n_records(profile, config), split=split)
+    return finish(rec0, recs)
+
+
+def smooth_imbalance(xi, params, profile, kappa_s, config: SolverConfig, settle: float, split: bool):
+    """The smooth peak imbalance [-] of a `descent`, over the samples from ``settle`` [s] on."""
+    return metrics.tension_imbalance(descent(xi, params, profile, kappa_s, config, split), smooth=True, settle=settle)
+
+
+#: Value and xi-slope of `smooth_imbalance`: one program per configuration, settle time and
+#: split (static arguments, by keyword).
+imbalance_slope = slope_program(smooth_imbalance, static_argnames=("config", "settle", "split"))
 
 
 def max_tolerable_xi(
@@ -91,14 +112,15 @@ def max_tolerable_xi(
     profile = TrapezoidalProfile() if profile is None else profile
     k = params.n_ropes
 
-    if not settle <= (t_end := simulated_time(profile, config)):  # under jit the metric cannot check it
-        raise ValueError(f"settle = {settle:g} s leaves no samples: the run ends at t = {t_end:g} s")
+    fixed, split = descent_config(params, profile, kappa_s, config)
+    last = n_records(profile, fixed) * fixed.record_every * fixed.dt  # the last sample [s]
+    if not settle <= last:  # inside the compiled search the metric cannot check its window
+        raise ValueError(f"settle = {settle:g} s leaves no samples: the run ends at t = {last:g} s")
     if basis is None:
 
         def value_and_slope(xi):
             args = (jnp.float64(xi), params, profile, jnp.float64(kappa_s))
-            # The length of the run static (the profile is an input of the program).
-            val, slope = imbalance_slope(*args, config=config.replace(t_end=t_end), settle=float(settle))
+            val, slope = imbalance_slope(*args, config=fixed, settle=float(settle), split=split)
             return float(val) - limit, float(slope)
 
     else:
@@ -109,7 +131,7 @@ def max_tolerable_xi(
             )
         check_basis(basis, k)
 
-        @jax.jit
+        @jit_quick
         def f(xi):
             dev = radius_error_deviation(xi, kappa_s, k)
             return drum_imbalance(basis, dev.xi[None], dev.kappa_s[None], dev.alpha[None], settle)[0] - limit

@@ -60,3 +60,28 @@ def test_a_settling_time_past_the_run_is_refused_before_compiling():
     for basis in (None, object()):
         with pytest.raises(ValueError, match="settle = 5 s leaves no samples: the run ends at t = 4 s"):
             design.max_tolerable_xi(0.10, config=CFG.replace(t_end=4.0), basis=basis)
+
+
+def test_the_search_checks_its_inputs_and_finds_split_while_the_profile_is_concrete(monkeypatch):
+    # Inside the search's program the profile is traced: `simulate`'s checks and its choice of
+    # the split branch happen before, on the concrete profile (`xi_tolerance.descent_config`).
+    from jaxhoist import xi_tolerance
+    from jaxhoist.limits import LimitError
+
+    seen = []
+
+    def fake(xi, params, profile, kappa_s, **static):
+        seen.append(static)
+        return jnp.float64(0.0), jnp.float64(1.0)
+
+    monkeypatch.setattr(xi_tolerance, "imbalance_slope", fake)
+    design.max_tolerable_xi(0.10, config=CFG, max_iter=2)
+    assert seen[0]["split"] is False and seen[0]["config"].t_end == 10.0 and seen[0]["settle"] == 5.0
+    off_grid = jh.TrapezoidalProfile(
+        l0=30.0, l_max=131.0, v_max=16.0, a_max=3.3
+    )  # a(t) jumps at 4.848... s, off the grid
+    design.max_tolerable_xi(0.10, profile=off_grid, config=CFG, max_iter=2)
+    assert seen[-1]["split"] is True
+    with pytest.raises(LimitError):  # a run of 1e9 s steps is refused, as by `simulate`
+        design.max_tolerable_xi(0.10, config=CFG.replace(t_end=1e9), max_iter=2)
+    assert len(seen) == 6  # f(0) and two steps for each of the two searches that ran
