@@ -316,13 +316,20 @@ def simulate(
     if progress and concrete:
         res = run_chunked(params, profile, deviation, config, n_rec)
     else:
-        # Two programs, not `run`'s one: the initial state's is shared by every run length.
-        state, rec0 = start(params, profile, deviation, config)
-        _, recs = advance(params, profile, deviation, config, state, n_rec, split=split_needed(profile, config))
-        res = finish(rec0, recs)
+        res = run_checked(params, profile, deviation, config, split_needed(profile, config))
     if concrete:
         raise_if_diverged(res)
     return res
+
+
+def run_checked(params, profile, dev, cfg: SolverConfig, split: bool) -> Result:
+    """`simulate`'s run once its inputs are checked (`check_inputs`) and ``split``
+    (`split_needed`) is known: also inside a program whose profile is traced, where neither
+    can be found (``cfg.t_end`` must then be set)."""
+    # Two programs, not `run`'s one: the initial state's is shared by every run length.
+    state, rec0 = start(params, profile, dev, cfg)
+    _, recs = advance(params, profile, dev, cfg, state, n_records(profile, cfg), split=split)
+    return finish(rec0, recs)
 
 
 def run_chunked(params, profile, dev, cfg: SolverConfig, n_rec: int, chunks: int = 20) -> Result:

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from . import metrics
 from .compilation import jit_quick
 from .deviation import DriveDeviation
-from .driver import advance, check_inputs, finish, n_records, simulated_time, split_needed, start
+from .driver import check_inputs, n_records, run_checked, simulated_time, split_needed
 from .motion import TrapezoidalProfile
 from .params import HoistParams
 from .roots import eager_slopes, largest_feasible, slope_program
@@ -64,11 +64,8 @@ def descent_config(params, profile, kappa_s, config: SolverConfig) -> tuple[Solv
 def descent(xi, params, profile, kappa_s, config: SolverConfig, split: bool):
     """The `jaxhoist.Result` of one descent with radius error ``xi`` [-] on rope 2 and drums of
     out-of-roundness ``kappa_s`` [-], inside a search's program (``config`` and ``split`` from
-    `descent_config`): `simulate`'s initial state, steps and records."""
-    dev = radius_error_deviation(xi, kappa_s, params.n_ropes)
-    state, rec0 = start(params, profile, dev, config)
-    _, recs = advance(params, profile, dev, config, state, n_records(profile, config), split=split)
-    return finish(rec0, recs)
+    `descent_config`): `simulate`'s run (`jaxhoist.driver.run_checked`)."""
+    return run_checked(params, profile, radius_error_deviation(xi, kappa_s, params.n_ropes), config, split)
 
 
 def smooth_imbalance(xi, params, profile, kappa_s, config: SolverConfig, settle: float, split: bool):
