@@ -570,7 +570,14 @@ def _md_targets(res):
             f"{max(r['compile_s'] for r in t['rows']):.0f} s |",
         ]
     if _ok(res, "tolerance"):
-        L += [f"| `jaxhoist tolerance --samples 64` end to end | <= 30 s | {res['tolerance']['wall_s']:.0f} s |"]
+        c = res["tolerance"]
+        L += [f"| `jaxhoist tolerance --samples 64` end to end | <= 30 s | {c['wall_s']:.0f} s |"]
+        if "simulate_cached_s" in c:
+            L += [
+                f"| compile time, a configuration compiled before (`--cache-dir`) | <= 10 s | `jaxhoist simulate` "
+                f"{c['simulate_cached_s']:.1f} s end to end instead of {c['simulate_s']:.1f} s; `tolerance` "
+                f"{c['wall_cached_s']:.1f} s instead of {c['wall_s']:.1f} s |"
+            ]
     if _ok(res, "gradient"):
         g = res["gradient"]
         measured = "; ".join(

@@ -405,33 +405,65 @@ def markdown(t: dict) -> list[str]:
     return L
 
 
+def _command(args: list[str], cache: Path) -> tuple[float, subprocess.CompletedProcess]:
+    """Wall time [s] of ``jaxhoist ARGS --cache-dir CACHE`` in a fresh process, and the process."""
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-m", "jaxhoist.cli", *args, "--cache-dir", str(cache)], capture_output=True, text=True
+    )
+    return time.perf_counter() - t0, proc
+
+
 def tolerance_cli() -> dict:
     """``jaxhoist tolerance --limit 0.10 --samples 64`` end to end in a fresh process (verification
-    included): wall time [s] and the elapsed time of its two sweeps (their progress lines)."""
+    included): wall time [s] and the elapsed time of its two sweeps (their progress lines),
+    with an empty compilation cache (``--cache-dir``), then again with the cache it left; the
+    same two runs of ``jaxhoist simulate`` (the full descent)."""
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "jaxhoist.cli", "tolerance", "--limit", "0.10", "--samples", "64"]
-        cmd += ["--out", str(Path(tmp) / "tolerance.json")]
-        t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        wall = time.perf_counter() - t0
+        cache = Path(tmp) / "cache"
+        args = ["tolerance", "--limit", "0.10", "--samples", "64", "--out", str(Path(tmp) / "tolerance.json")]
+        wall, proc = _command(args, cache)
+        wall_cached, again = _command([*args, "--overwrite"], cache)
+        sim = ["simulate", "--out", str(Path(tmp) / "run.npz"), "--quiet", "--overwrite"]
+        sim_s, sim_proc = _command(sim, cache)
+        sim_cached_s, sim_again = _command(sim, cache)
     # "sweep: 100.0%  7/7 designs  elapsed   16.0 s": the basis runs, then the verification.
     done = [line for line in proc.stderr.replace("\r", "\n").splitlines() if "100.0%" in line and "elapsed" in line]
+    codes = [p.returncode for p in (proc, again, sim_proc, sim_again)]
     return {
         "command": "jaxhoist tolerance --limit 0.10 --samples 64",
         "wall_s": wall,
+        "wall_cached_s": wall_cached,
+        "simulate_s": sim_s,
+        "simulate_cached_s": sim_cached_s,
         "sweeps_s": [float(line.split("elapsed")[1].split()[0]) for line in done],
-        "returncode": proc.returncode,
-        "stderr_tail": proc.stderr.strip().splitlines()[-1:] if proc.returncode else [],
+        "returncode": max(codes),
+        "stderr_tail": [
+            line
+            for p in (proc, again, sim_proc, sim_again)
+            if p.returncode
+            for line in p.stderr.strip().splitlines()[-1:]
+        ],
     }
 
 
 def tolerance_markdown(c: dict) -> list[str]:
     """RESULTS.md lines of `tolerance_cli`."""
     sweeps = " and ".join(f"{s:.1f} s" for s in c["sweeps_s"])
-    return [
+    L = [
         "## The tolerance command",
         "",
         f"`{c['command']}` end to end (verification included): **{c['wall_s']:.0f} s** (exit {c['returncode']}); "
         f"its basis and verification sweeps took {sweeps} (one compiled program for both, compiled during "
         "the basis sweep; the sweeps on every core, `--cores`).",
     ]
+    if "wall_cached_s" in c:
+        L += [
+            "",
+            "With the compiled programs kept between processes (`--cache-dir`, JAX's persistent compilation "
+            f"cache; the runs above started with it empty): the same command again **{c['wall_cached_s']:.1f} s**; "
+            f"`jaxhoist simulate` of the full descent {c['simulate_s']:.1f} s with an empty cache, "
+            f"**{c['simulate_cached_s']:.1f} s** the second time (fresh processes; what remains is starting Python "
+            "and JAX, tracing and the runs).",
+        ]
+    return L

@@ -22,15 +22,25 @@ time stepping included, at the same run time) and, through `jit_quick`, a user's
 The options are XLA debug options (``jax.jit(..., compiler_options=...)``): they apply to the
 program being compiled only, not to a user's own programs. A program of yours that calls
 `jaxhoist.simulate` inside ``jax.jit`` is compiled as one, with your options.
+
+Across processes, `use_cache` keeps the compiled programs in a directory (JAX's persistent
+compilation cache): a later process that runs the same configuration loads them instead of
+compiling. Measured (2-core CPU, fresh processes, cold cache then warm): ``jaxhoist simulate``
+of a full descent 12.4 s -> 5.6 s end to end, a 16-design ``jaxhoist sweep`` 16.7 s -> 9.2 s,
+``jaxhoist tolerance --samples 64`` 23.9 s -> 17.5 s (what remains is import, tracing and the
+runs themselves).
 """
 
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import jax
+from jax.experimental.compilation_cache import compilation_cache
 
 from ._pytree import is_concrete
 
@@ -99,3 +109,46 @@ def jit_quick(fn: Callable, **jit_kwargs: Any) -> Callable:
     """``jax.jit`` of a program that compiles longer than it runs, with `quick_options` (call it
     at run time, not at import: see `LazyJit`)."""
     return jax.jit(fn, compiler_options=quick_options(), **jit_kwargs)
+
+
+def use_cache(path: str | os.PathLike | None) -> Path | None:
+    """Keep compiled programs in the directory ``path`` (JAX's persistent compilation cache).
+
+    Every program of this process that compiles for longer than JAX's threshold
+    (``jax_persistent_cache_min_compile_time_secs``, 1 s by default: all of jaxhoist's
+    simulations and sweeps) is written there once compiled, and a program already there is
+    loaded instead of compiled, in this process and in any later one (the key is the program,
+    its options, the devices and the versions of jax and jaxlib). It is a process-wide JAX
+    setting, as ``jax_enable_x64`` is: your own programs are cached too. It takes effect from
+    the next compilation on, also after earlier ones. The environment variable
+    ``JAX_COMPILATION_CACHE_DIR``, set before Python starts, does the same for every process.
+
+    Only ever name a directory that no one else may write to: JAX runs what it loads from the
+    cache as compiled code.
+
+    Args:
+        path: The cache directory (created with its parents if missing; an existing one is
+            added to, never cleared), or None to stop caching.
+
+    Returns:
+        The absolute path of the cache directory, or None.
+
+    Raises:
+        TypeError: ``path`` is not a str, a path or None.
+        ValueError: ``path`` exists and is not a directory.
+        OSError: The directory cannot be created.
+    """
+    if path is not None and not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"cache directory {path!r} must be a str, a path or None")
+    if path is not None and os.fspath(path) == "":
+        raise ValueError("cache directory '' is empty: name a directory, or pass None to stop caching")
+    folder = None if path is None else Path(path).expanduser().absolute()
+    if folder is not None:
+        if folder.exists() and not folder.is_dir():
+            raise ValueError(f"cache directory {str(folder)!r} exists and is not a directory")
+        folder.mkdir(parents=True, exist_ok=True)
+    compilation_cache.set_cache_dir(None if folder is None else str(folder))
+    # JAX decides once per process whether the cache is used (at its first compilation):
+    # reset that decision so that a cache set (or unset) after earlier compilations applies.
+    compilation_cache.reset_cache()
+    return folder

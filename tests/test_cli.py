@@ -32,6 +32,18 @@ def test_simulate_writes_documented_file(tmp_path, capsys):
     assert "exists" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("command", ["simulate", "sweep", "tolerance", "reproduce", "report"])
+def test_a_cache_dir_that_is_a_file_exits_2_and_keeps_the_file(command, tmp_path, capsys):
+    taken = tmp_path / "taken"
+    taken.write_text("mine")
+    out = tmp_path / "out.npz"
+    rc = main([command, "--cache-dir", str(taken), "--out", str(out), "--quiet"])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not a directory" in err[0] and "taken" in err[0]
+    assert taken.read_text() == "mine" and not out.exists()
+
+
 def test_frequencies_file(tmp_path):
     out = tmp_path / "f.npz"
     assert main(["frequencies", "--lengths", "30,500", "--count", "4", "--out", str(out)]) == 0

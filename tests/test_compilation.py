@@ -117,3 +117,56 @@ def test_the_options_reach_the_programs_that_take_them(monkeypatch, paper_params
             devices=jax.devices()[:1],
             compiler_options=BOGUS,
         )
+
+
+def test_use_cache_refuses_what_is_not_a_directory_and_touches_nothing(tmp_path):
+    taken = tmp_path / "notes.txt"
+    taken.write_text("mine")
+    with pytest.raises(ValueError, match="notes.txt' exists and is not a directory"):
+        compilation.use_cache(taken)
+    assert taken.read_text() == "mine"
+    with pytest.raises(ValueError, match="is empty"):
+        compilation.use_cache("")
+    with pytest.raises(TypeError, match="must be a str, a path or None"):
+        compilation.use_cache(3)
+    assert list(tmp_path.iterdir()) == [taken]  # nothing created
+
+
+#: A fresh process: one program compiled before the cache is set (JAX decides once whether a
+#: process uses its cache: `use_cache` must reset that), then a short run with the cache.
+CACHED_RUN = """
+import sys, jax, numpy as np
+import jaxhoist as jh
+jax.jit(lambda x: x + 1.0)(1.0)  # a compilation before the cache is set
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # every program, on any machine
+hits = []
+jax.monitoring.register_event_listener(lambda name, **kw: hits.append(name) if name.endswith("cache_hits") else None)
+print(jh.compilation.use_cache(sys.argv[1]))
+cfg = jh.SolverConfig(t_end=0.05, n_elements=2, record_every=10)
+r = jh.simulate(jh.HoistParams.paper(), jh.TrapezoidalProfile(), jh.DriveDeviation.paper(5e-4), cfg)
+np.save(sys.argv[2], np.asarray(r.tension_bottom))
+print(len(hits))
+"""
+
+
+@pytest.mark.slow
+def test_a_second_process_loads_the_cached_programs(tmp_path):
+    import subprocess
+    import sys
+
+    cache = tmp_path / "xla" / "cache"  # missing parents are created
+    outs = []
+    for i in range(2):
+        proc = subprocess.run(
+            [sys.executable, "-c", CACHED_RUN, str(cache), str(tmp_path / f"t{i}.npy")],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        folder, hits = proc.stdout.split()[-2:]
+        assert folder == str(cache)
+        outs.append((int(hits), sorted(p.name for p in cache.iterdir())))
+    (hits0, files0), (hits1, files1) = outs
+    assert hits0 == 0 and any("advance_impl" in f for f in files0)  # compiled and written
+    assert hits1 == len(files0) and files1 == files0  # every one loaded, nothing compiled again
+    np.testing.assert_array_equal(np.load(tmp_path / "t1.npy"), np.load(tmp_path / "t0.npy"))

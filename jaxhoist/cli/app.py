@@ -12,6 +12,7 @@ import sys
 import warnings
 
 from .. import limits
+from ..compilation import use_cache
 from .parser import DivergedDesigns, UsageError, build_parser
 from .reporting import cmd_report
 from .single import cmd_config, cmd_frequencies, cmd_simulate
@@ -87,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
         if hasattr(args, "cores"):  # the commands that sweep
             use_cores(args.cores)
+        if getattr(args, "cache_dir", None) is not None:  # the commands that compile simulations
+            use_cache(args.cache_dir)
         COMMANDS[args.command](args)
     except UsageError as exc:
         print(f"jaxhoist: error: {one_line(exc)}", file=sys.stderr)

@@ -160,6 +160,18 @@ def add_cores_option(s: argparse.ArgumentParser) -> None:
     )
 
 
+def add_cache_option(s: argparse.ArgumentParser) -> None:
+    """``--cache-dir``: keep the compiled programs for later commands (`jaxhoist.compilation.use_cache`)."""
+    s.add_argument(
+        "--cache-dir",
+        default=None,
+        metavar="DIR",
+        help="keep the compiled programs in DIR (created if missing; JAX's persistent compilation cache): a later "
+        "command of the same configuration loads them instead of compiling (a full-descent simulate 12 s -> 6 s). "
+        "Name a directory only you can write to. Default: none (or $JAX_COMPILATION_CACHE_DIR)",
+    )
+
+
 def add_equaliser_options(s: argparse.ArgumentParser) -> None:
     """``--equaliser-stroke``, ``--equaliser-damping``, ``--equaliser-area`` (a tension equaliser)."""
     g = s.add_argument_group("tension equaliser (default: none, rigid attachments; or the case file's [equaliser])")
@@ -239,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the xarray extra)",
     )
     add_output_options(s, "output file (required unless --timing)", required=False)
+    add_cache_option(s)
 
     cf = sub.add_parser("config", help="print a case file template")
     cf.add_argument(
@@ -258,6 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="element matrices: the paper's Appendix or the consistent weak form (default paper)",
     )
     add_output_options(r, "output directory (default figures/)", required=False)
+    add_cache_option(r)
     r.set_defaults(out="figures")
 
     w = sub.add_parser(
@@ -280,6 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_profile_options(w)
     add_equaliser_options(w)
     add_output_options(w, "output .npz file (metrics and the status of each design)", plot=True)
+    add_cache_option(w)
 
     tl = sub.add_parser("tolerance", help="drum tolerance design for a tension-imbalance limit", epilog=EXIT_CODES)
     add_case_options(tl)
@@ -294,6 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_profile_options(tl)
     add_equaliser_options(tl)
     add_output_options(tl, "output .json file", plot=True)
+    add_cache_option(tl)
 
     f = sub.add_parser("frequencies", help="natural frequencies of the frozen system", epilog=EXIT_CODES)
     add_case_options(f)

@@ -10,7 +10,7 @@ import numpy as np
 from .. import casefile
 from ..io import load_npz_meta, make_output_dir, prepare_output_dir, save_text
 from .cases import base_case, build
-from .parser import RESULT_KEYS, UsageError, add_case_options, add_profile_options
+from .parser import RESULT_KEYS, UsageError, add_cache_option, add_case_options, add_profile_options
 
 
 def add_report_parser(sub) -> argparse.ArgumentParser:
@@ -39,6 +39,7 @@ def add_report_parser(sub) -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="output directory (index.html, summary.json, timeseries.csv)")
     r.add_argument("--overwrite", action="store_true", help="replace existing files in the output directory")
     r.add_argument("--quiet", action="store_true", help="no progress line")
+    add_cache_option(r)
     return r
 
 
