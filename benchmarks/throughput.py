@@ -272,16 +272,20 @@ def step_split(quick: bool) -> dict:
 def split_markdown(split: dict) -> list[str]:
     """The table of `step_split` (per design-step)."""
     L = [
-        "XLA's cost analysis gives the flops; GFLOP/s = flops of a step over its measured time.",
+        "XLA's cost analysis gives the flops: of the program as written (before XLA's optimisation; "
+        "GFLOP/s = those flops of a step over its measured time), and of the compiled program, whose fusions "
+        "count an elementwise producer they duplicated over its whole shape (an upper estimate).",
         "",
-        "| case | assemble us | factor us | solve us | rest us | step us | kflop/step | GFLOP/s |",
-        "|---|---|---|---|---|---|---|---|",
+        "| case | assemble us | factor us | solve us | rest us | step us | kflop/step as written | "
+        "kflop/step compiled | GFLOP/s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, s in split.items():
         u = s["us_per_design_step"]
+        compiled = s.get("kflop_compiled_per_design_step", {}).get("step", float("nan"))
         L.append(
             f"| {name} | {u['assemble']:.2f} | {u['factor']:.2f} | {u['solve_kkt']:.2f} | {u['rest']:.2f} | "
-            f"{u['step']:.2f} | {s['kflop_per_design_step']['step']:.1f} | {s['gflop_per_s']:.2f} |"
+            f"{u['step']:.2f} | {s['kflop_per_design_step']['step']:.1f} | {compiled:.1f} | {s['gflop_per_s']:.2f} |"
         )
     return L
 
@@ -293,6 +297,7 @@ def _split(t: dict, B: int) -> dict:
         "us_per_design_step": {k: v / B for k, v in t["us_per_call"].items()},
         "fraction_of_step": t["fraction_of_step"],
         "kflop_per_design_step": {k: v / B for k, v in t["kflop"].items()},
+        "kflop_compiled_per_design_step": {k: v / B for k, v in t["kflop_compiled"].items()},
         "gflop_per_s": t["gflop_per_s"],
         "shared": t["shared"],
     }

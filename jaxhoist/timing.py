@@ -92,9 +92,15 @@ def time_batched_step(
     Any leaf of ``params`` / ``deviations`` may carry the batch axis (see
     `jaxhoist.batch.batch_axes`); designs sharing parameters share assembly and
     factorisation, as in `jaxhoist.sweep`. Adds ``batch`` (B), ``shared``,
-    ``us_per_design_step`` (``us_per_call`` / B) and ``kflop`` (XLA's cost analysis of each
-    piece, per batched step; ``step``: planned share plus one common-path step, both branches of
-    the rare restart/impact branch counted as XLA's cost analysis counts them).
+    ``us_per_design_step`` (``us_per_call`` / B).
+
+    Both add ``kflop`` (XLA's cost analysis of each piece as written, before XLA's optimisation,
+    per (batched) step; ``step``: planned share plus one common-path step, both branches of the
+    rare restart/impact branch counted as XLA's cost analysis counts them), ``gflop_per_s`` (that
+    step's flops over its measured time) and ``kflop_compiled`` (the same of the compiled
+    programs: after fusion, a fusion that reads part of an elementwise producer it duplicated
+    counts the producer over its whole shape; in a 64-design parameter sweep that made the
+    factorisation 51.8 kflop a design-step against 5.7 as written).
     """
     cfg = config or SolverConfig()
     p_axes, d_axes, B = batch_axes(params, deviations)
@@ -196,11 +202,27 @@ def split_step(params, profile, dev, cfg: SolverConfig, batch=None, repeats: int
         "step": (step_body, (state,), state_axes, every),
         "record": (record_body, (state,), state_axes, 1),
     }
-    us, flops = {}, {}
+    us, written, compiled = {}, {}, {}
     for name, (body, extra, axes, per) in pieces.items():
-        t, flops[name] = _chained(vm(body, axes), (params, dev) + tuple(extra), repeats)
+        t, written[name], compiled[name] = _chained(vm(body, axes), (params, dev) + tuple(extra), repeats)
         us[name] = t / per
     us["rest"] = us["step"] - us["assemble"] - us["factor"] - us["solve_kkt"]
+    kflop = _per_step(written, group, every)
+    return {
+        "us_per_call": us,
+        "fraction_of_step": {k: v / us["step"] for k, v in us.items()},
+        "kflop": kflop,
+        "kflop_compiled": _per_step(compiled, group, every),
+        "gflop_per_s": kflop["step"] / us["step"],
+        "repeats": repeats,
+        "batch": B,
+        "shared": shared,
+        "plan_group": group,
+    }
+
+
+def _per_step(flops: dict, group: int, every: int) -> dict:
+    """kflop per step of each piece from the flops of one call of each (`_chained`)."""
     # XLA counts a loop body once: one record's advance is the plan of a group, one step and a
     # sample. Per step: the plan's share, that one step, and the share of the sample.
     planned = flops["assemble"] + flops["factor"]
@@ -213,21 +235,20 @@ def split_step(params, profile, dev, cfg: SolverConfig, batch=None, repeats: int
         "step": (planned / group + one_step + flops["record"] / every) / 1e3,
     }
     kflop["rest"] = max(kflop["step"] - kflop["assemble"] - kflop["factor"] - kflop["solve_kkt"], 0.0)
-    return {
-        "us_per_call": us,
-        "fraction_of_step": {k: v / us["step"] for k, v in us.items()},
-        "kflop": kflop,
-        "gflop_per_s": kflop["step"] / us["step"],
-        "repeats": repeats,
-        "batch": B,
-        "shared": shared,
-        "plan_group": group,
-    }
+    return kflop
+
+
+def _flops(cost) -> float:
+    """The ``flops`` of an XLA cost analysis (a dict, a list of one, or None)."""
+    cost = cost[0] if isinstance(cost, list) else cost
+    return float(cost.get("flops", 0.0)) if cost else 0.0
 
 
 def _chained(body, args, repeats):
     """Best time [us] of one call of ``body(*args, x) -> scalar`` in a chain of ``repeats``, and
-    its flops (XLA's cost analysis of one call)."""
+    the flops of one call: XLA's cost analysis of the program as written (before XLA's
+    optimisation) and of the compiled program (after fusion: there a fusion that reads part of
+    an elementwise producer it duplicated counts the producer over its whole shape)."""
 
     def chain(args):
         return jax.lax.scan(
@@ -237,9 +258,8 @@ def _chained(body, args, repeats):
     fn = jax.jit(chain)
     jax.block_until_ready(fn(args))  # compile and warm up
     t = 1e6 * _best_time(lambda: fn(args), 5) / repeats
-    cost = jax.jit(lambda args: body(*args, jnp.zeros(()))).lower(args).compile().cost_analysis()
-    cost = cost[0] if isinstance(cost, list) else cost
-    return t, float(cost.get("flops", 0.0)) if cost else 0.0
+    lowered = jax.jit(lambda args: body(*args, jnp.zeros(()))).lower(args)
+    return t, _flops(lowered.cost_analysis()), _flops(lowered.compile().cost_analysis())
 
 
 def _total(tree):

@@ -106,7 +106,11 @@ def print_timing(timing: dict, cfg: SolverConfig) -> None:
         flop = f"  {kflop[key]:8.1f} kflop" if key in kflop else ""
         print(f"  {labels[key]:<52s} {us[key]:9.2f} us  {frac[key]:6.3f} of a step{flop}")
     if "gflop_per_s" in timing:
-        print(f"  achieved: {timing['gflop_per_s']:.2f} GFLOP/s (XLA's cost analysis over the measured step time)")
+        print(
+            f"  achieved: {timing['gflop_per_s']:.2f} GFLOP/s (XLA's cost analysis of the step as written over its "
+            f"measured time; the compiled program counts {timing['kflop_compiled']['step']:.1f} kflop, fused "
+            "recomputation included)"
+        )
     print(
         f"run: {timing['n_steps']} steps, compile {timing['compile_s']:.2f} s, run {timing['run_s']:.3f} s = "
         f"{timing['steps_per_s']:.0f} steps/s ({timing['run_us_per_step']:.2f} us/step incl. recording)"
