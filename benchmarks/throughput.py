@@ -430,8 +430,8 @@ def tolerance_cli() -> dict:
         wall, proc = _command(args, cache)
         wall_cached, again = _command([*args, "--overwrite"], cache)
         sim = ["simulate", "--out", str(Path(tmp) / "run.npz"), "--quiet", "--overwrite"]
-        sim_s, sim_proc = _command(sim, cache)
-        sim_cached_s, sim_again = _command(sim, cache)
+        sim_s, sim_proc = _command(sim, Path(tmp) / "simulate-cache")  # a cache of its own, empty
+        sim_cached_s, sim_again = _command(sim, Path(tmp) / "simulate-cache")
     # "sweep: 100.0%  7/7 designs  elapsed   16.0 s": the basis runs, then the verification.
     done = [line for line in proc.stderr.replace("\r", "\n").splitlines() if "100.0%" in line and "elapsed" in line]
     codes = [p.returncode for p in (proc, again, sim_proc, sim_again)]

@@ -2,6 +2,8 @@
 
 Importing jaxhoist enables JAX's float64 mode (``jax_enable_x64``), a process-wide JAX
 setting and the package's only global state: every computation in this package is float64.
+The one other process-wide JAX setting jaxhoist touches is the persistent compilation cache,
+and only when you call `jaxhoist.compilation.use_cache` (or pass ``--cache-dir``).
 
 Module layout: each module holds one concept and is named for it (``contact`` the slack law,
 ``stepping`` one time step, ``driver`` the scanned loop, ``recording`` the outputs, ...).

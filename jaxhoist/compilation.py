@@ -120,35 +120,50 @@ def use_cache(path: str | os.PathLike | None) -> Path | None:
     loaded instead of compiled, in this process and in any later one (the key is the program,
     its options, the devices and the versions of jax and jaxlib). It is a process-wide JAX
     setting, as ``jax_enable_x64`` is: your own programs are cached too. It takes effect from
-    the next compilation on, also after earlier ones. The environment variable
-    ``JAX_COMPILATION_CACHE_DIR``, set before Python starts, does the same for every process.
+    the next compilation on, also after earlier ones; call it before `jaxhoist.compile_ahead`
+    (a compilation already in flight may write to the previous cache, or to none). The
+    environment variable ``JAX_COMPILATION_CACHE_DIR``, set before Python starts, does the same
+    for every process.
 
     Only ever name a directory that no one else may write to: JAX runs what it loads from the
     cache as compiled code.
 
     Args:
-        path: The cache directory (created with its parents if missing; an existing one is
-            added to, never cleared), or None to stop caching.
+        path: The cache directory (JAX creates it, with its parents, when it writes the first
+            program; an existing one is added to, never cleared), or None to stop caching.
 
     Returns:
         The absolute path of the cache directory, or None.
 
     Raises:
         TypeError: ``path`` is not a str, a path or None.
-        ValueError: ``path`` exists and is not a directory.
-        OSError: The directory cannot be created.
+        ValueError: ``path`` is empty, names an unknown user's home (``~user``), or it or its
+            nearest existing parent is not a directory this process may write to.
     """
     if path is not None and not isinstance(path, (str, os.PathLike)):
         raise TypeError(f"cache directory {path!r} must be a str, a path or None")
-    if path is not None and os.fspath(path) == "":
-        raise ValueError("cache directory '' is empty: name a directory, or pass None to stop caching")
-    folder = None if path is None else Path(path).expanduser().absolute()
-    if folder is not None:
-        if folder.exists() and not folder.is_dir():
-            raise ValueError(f"cache directory {str(folder)!r} exists and is not a directory")
-        folder.mkdir(parents=True, exist_ok=True)
+    folder = None if path is None else cache_folder(path)
     compilation_cache.set_cache_dir(None if folder is None else str(folder))
     # JAX decides once per process whether the cache is used (at its first compilation):
     # reset that decision so that a cache set (or unset) after earlier compilations applies.
     compilation_cache.reset_cache()
+    return folder
+
+
+def cache_folder(path: str | os.PathLike) -> Path:
+    """The absolute cache directory of ``path`` for `use_cache`, checked but not created
+    (nothing is written before a program is compiled: a command refused for its other inputs
+    leaves no trace). ValueError as `use_cache` documents."""
+    text = os.fspath(path)
+    if text == "":
+        raise ValueError("cache directory '' is empty: name a directory, or pass None to stop caching")
+    try:
+        folder = Path(text).expanduser().absolute()
+    except RuntimeError as err:  # "~user" of no such user, or "~" without a home directory
+        raise ValueError(f"cache directory {text!r}: {err}") from None
+    existing = next(p for p in (folder, *folder.parents) if p.exists())
+    if not existing.is_dir():
+        raise ValueError(f"cache directory {str(folder)!r}: {str(existing)!r} exists and is not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f"cache directory {str(folder)!r}: this process may not write to {str(existing)!r}")
     return folder

@@ -19,6 +19,16 @@ Each piece is jit-compiled and called ``repeats`` times in a chain inside one ``
 (every call depends on the previous one through an ``eps * x`` perturbation without numerical
 effect, so nothing is hoisted out of the loop and Python dispatch is excluded), after a
 warm-up call, timed with ``block_until_ready`` (best of 5).
+
+Flops (`time_step` and `time_batched_step` alike): ``kflop`` is XLA's cost analysis of each
+piece as written, before XLA's optimisation, per (batched) step (``step``: the planned share
+plus one common-path step, both branches of the rare restart/impact branch counted as the cost
+analysis counts them), and ``gflop_per_s`` the step's flops over its measured time.
+``kflop_compiled`` is the same count of the compiled programs: after fusion, a fusion that reads
+part of an elementwise producer it duplicated counts the producer over its whole shape (in a
+64-design parameter sweep the factorisation counted 51.8 kflop a design-step compiled, 5.7 as
+written). Where a backend cannot count the program as written (JAX's PJRT plugins, e.g. CUDA),
+``kflop`` is the compiled count and ``kflop_source`` says so.
 """
 
 from __future__ import annotations
@@ -92,15 +102,7 @@ def time_batched_step(
     Any leaf of ``params`` / ``deviations`` may carry the batch axis (see
     `jaxhoist.batch.batch_axes`); designs sharing parameters share assembly and
     factorisation, as in `jaxhoist.sweep`. Adds ``batch`` (B), ``shared``,
-    ``us_per_design_step`` (``us_per_call`` / B).
-
-    Both add ``kflop`` (XLA's cost analysis of each piece as written, before XLA's optimisation,
-    per (batched) step; ``step``: planned share plus one common-path step, both branches of the
-    rare restart/impact branch counted as XLA's cost analysis counts them), ``gflop_per_s`` (that
-    step's flops over its measured time) and ``kflop_compiled`` (the same of the compiled
-    programs: after fusion, a fusion that reads part of an elementwise producer it duplicated
-    counts the producer over its whole shape; in a 64-design parameter sweep that made the
-    factorisation 51.8 kflop a design-step against 5.7 as written).
+    ``us_per_design_step`` (``us_per_call`` / B), and the flop counts of the module docstring.
     """
     cfg = config or SolverConfig()
     p_axes, d_axes, B = batch_axes(params, deviations)
@@ -207,11 +209,13 @@ def split_step(params, profile, dev, cfg: SolverConfig, batch=None, repeats: int
         t, written[name], compiled[name] = _chained(vm(body, axes), (params, dev) + tuple(extra), repeats)
         us[name] = t / per
     us["rest"] = us["step"] - us["assemble"] - us["factor"] - us["solve_kkt"]
-    kflop = _per_step(written, group, every)
+    counted = all(v is not None for v in written.values())
+    kflop = _per_step(written if counted else compiled, group, every)
     return {
         "us_per_call": us,
         "fraction_of_step": {k: v / us["step"] for k, v in us.items()},
         "kflop": kflop,
+        "kflop_source": "as written" if counted else "compiled",
         "kflop_compiled": _per_step(compiled, group, every),
         "gflop_per_s": kflop["step"] / us["step"],
         "repeats": repeats,
@@ -238,10 +242,11 @@ def _per_step(flops: dict, group: int, every: int) -> dict:
     return kflop
 
 
-def _flops(cost) -> float:
-    """The ``flops`` of an XLA cost analysis (a dict, a list of one, or None)."""
+def _flops(cost) -> float | None:
+    """The ``flops`` of an XLA cost analysis (a dict, a list of one), or None where the backend
+    gave none."""
     cost = cost[0] if isinstance(cost, list) else cost
-    return float(cost.get("flops", 0.0)) if cost else 0.0
+    return float(cost.get("flops", 0.0)) if cost else None
 
 
 def _chained(body, args, repeats):
@@ -259,7 +264,8 @@ def _chained(body, args, repeats):
     jax.block_until_ready(fn(args))  # compile and warm up
     t = 1e6 * _best_time(lambda: fn(args), 5) / repeats
     lowered = jax.jit(lambda args: body(*args, jnp.zeros(()))).lower(args)
-    return t, _flops(lowered.cost_analysis()), _flops(lowered.compile().cost_analysis())
+    compiled = _flops(lowered.compile().cost_analysis())
+    return t, _flops(lowered.cost_analysis()), 0.0 if compiled is None else compiled
 
 
 def _total(tree):

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
@@ -129,7 +131,22 @@ def test_use_cache_refuses_what_is_not_a_directory_and_touches_nothing(tmp_path)
         compilation.use_cache("")
     with pytest.raises(TypeError, match="must be a str, a path or None"):
         compilation.use_cache(3)
+    with pytest.raises(ValueError, match="notes.txt' exists and is not a directory"):
+        compilation.use_cache(taken / "below")  # under a file
+    with pytest.raises(ValueError, match="~no-such-user-anywhere/x"):
+        compilation.use_cache("~no-such-user-anywhere/x")
     assert list(tmp_path.iterdir()) == [taken]  # nothing created
+
+
+def test_use_cache_takes_relative_paths_and_creates_nothing_before_a_compilation(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    try:
+        folder = compilation.use_cache(Path("a") / "b")
+        assert folder == tmp_path / "a" / "b" and jax.config.jax_compilation_cache_dir == str(folder)
+        assert not (tmp_path / "a").exists()  # JAX creates it with the first program it writes
+    finally:
+        assert compilation.use_cache(None) is None  # this test process keeps no cache
+    assert jax.config.jax_compilation_cache_dir is None
 
 
 #: A fresh process: one program compiled before the cache is set (JAX decides once whether a
@@ -165,7 +182,7 @@ def test_a_second_process_loads_the_cached_programs(tmp_path):
         )
         folder, hits = proc.stdout.split()[-2:]
         assert folder == str(cache)
-        outs.append((int(hits), sorted(p.name for p in cache.iterdir())))
+        outs.append((int(hits), sorted(p.name for p in cache.glob("*-cache"))))  # the programs
     (hits0, files0), (hits1, files1) = outs
     assert hits0 == 0 and any("advance_impl" in f for f in files0)  # compiled and written
     assert hits1 == len(files0) and files1 == files0  # every one loaded, nothing compiled again

@@ -166,9 +166,9 @@ def add_cache_option(s: argparse.ArgumentParser) -> None:
         "--cache-dir",
         default=None,
         metavar="DIR",
-        help="keep the compiled programs in DIR (created if missing; JAX's persistent compilation cache): a later "
-        "command of the same configuration loads them instead of compiling (a full-descent simulate 12 s -> 6 s). "
-        "Name a directory only you can write to. Default: none (or $JAX_COMPILATION_CACHE_DIR)",
+        help="keep the compiled programs in DIR (JAX's persistent compilation cache, created at the first one): "
+        "a later command of the same configuration loads them instead of compiling (a full-descent simulate "
+        "12 s -> 6 s). Name a directory only you can write to. Default: none (or $JAX_COMPILATION_CACHE_DIR)",
     )
 
 

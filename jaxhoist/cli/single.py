@@ -106,10 +106,13 @@ def print_timing(timing: dict, cfg: SolverConfig) -> None:
         flop = f"  {kflop[key]:8.1f} kflop" if key in kflop else ""
         print(f"  {labels[key]:<52s} {us[key]:9.2f} us  {frac[key]:6.3f} of a step{flop}")
     if "gflop_per_s" in timing:
+        compiled = timing.get("kflop_compiled", {}).get("step")
+        also = (
+            "" if compiled is None else f"; the compiled step counts {compiled:.1f} kflop, fused recomputation included"
+        )
         print(
             f"  achieved: {timing['gflop_per_s']:.2f} GFLOP/s (XLA's cost analysis of the step as written over its "
-            f"measured time; the compiled program counts {timing['kflop_compiled']['step']:.1f} kflop, fused "
-            "recomputation included)"
+            f"measured time{also})"
         )
     print(
         f"run: {timing['n_steps']} steps, compile {timing['compile_s']:.2f} s, run {timing['run_s']:.3f} s = "
