@@ -24,7 +24,7 @@ from .deviation import DriveDeviation
 from .driver import advance_impl, check_inputs, finish_impl, n_records, split_needed, start_config, start_impl
 from .params import OPTIONAL_FIELDS, ROPE_FIELDS, SCALAR_FIELDS, HoistParams
 from .placement import default_chunk, on_devices, placer, sweep_devices
-from .progress import Progress
+from .progress import COMPILING, Progress
 from .result import Result
 from .solver import SolverConfig
 
@@ -315,6 +315,7 @@ def sweep(
     B, chunk = pl.size, pl.chunk
     parts = []
     with Progress("sweep", B, enabled=progress) as bar:
+        bar.phase(f"0/{B} designs, {COMPILING}")
         for first in range(0, B, chunk):
             p, d = chunk_inputs(pl, params, deviations, first)
             out = pl.program(p, profile, d)

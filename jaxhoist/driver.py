@@ -15,7 +15,7 @@ from .deviation import DriveDeviation
 from .frames import plans, prepare, steps_split
 from .motion import is_profile
 from .params import HoistParams
-from .progress import Progress
+from .progress import COMPILING, Progress
 from .recording import accumulate, interval_start, reduce_interval
 from .result import Result, guard_gradients, raise_if_diverged
 from .solver import SolverConfig
@@ -339,6 +339,7 @@ def run_chunked(params, profile, dev, cfg: SolverConfig, n_rec: int, chunks: int
     parts, done = [], 0
     split = split_needed(profile, cfg)
     with Progress("simulating", n_rec) as bar:
+        bar.phase(COMPILING)
         while done < n_rec:
             m = min(size, n_rec - done)
             # One compiled length for every chunk, the last one included (``count``).

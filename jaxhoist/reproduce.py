@@ -22,7 +22,7 @@ from .metrics import SETTLE
 from .modal import ModeTrack, resonances, track_modes
 from .motion import TrapezoidalProfile
 from .params import HoistParams
-from .progress import Progress
+from .progress import COMPILING, Progress
 from .result import Result, raise_if_diverged
 from .solver import SolverConfig
 
@@ -67,6 +67,7 @@ def simulate_cases(params, profile, deviations, cfg: SolverConfig, progress: boo
     n_cases = len(jax.tree_util.tree_leaves(deviations)[0])
     parts, done = [], 0
     with Progress(f"simulating {n_cases} cases", n_rec, enabled=progress) as bar:
+        bar.phase(COMPILING)
         while done < n_rec:
             m = min(size, n_rec - done)
             # One compiled length for every chunk, the last one included (``count``).
