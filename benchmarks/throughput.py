@@ -285,9 +285,15 @@ def split_markdown(split: dict) -> list[str]:
         compiled = s.get("kflop_compiled_per_design_step", {}).get("step", float("nan"))
         L.append(
             f"| {name} | {u['assemble']:.2f} | {u['factor']:.2f} | {u['solve_kkt']:.2f} | {u['rest']:.2f} | "
-            f"{u['step']:.2f} | {s['kflop_per_design_step']['step']:.1f} | {compiled:.1f} | {s['gflop_per_s']:.2f} |"
+            f"{u['step']:.2f} | {s['kflop_per_design_step']['step']:.1f}{written_note(s)} | {compiled:.1f} | "
+            f"{s['gflop_per_s']:.2f} |"
         )
     return L
+
+
+def written_note(split: dict) -> str:
+    """The mark ``" (compiled count)"`` where the backend could not count the program as written."""
+    return " (compiled count)" if split.get("kflop_source", "as written") == "compiled" else ""
 
 
 def _split(t: dict, B: int) -> dict:
@@ -298,6 +304,7 @@ def _split(t: dict, B: int) -> dict:
         "fraction_of_step": t["fraction_of_step"],
         "kflop_per_design_step": {k: v / B for k, v in t["kflop"].items()},
         "kflop_compiled_per_design_step": {k: v / B for k, v in t["kflop_compiled"].items()},
+        "kflop_source": t.get("kflop_source", "compiled"),
         "gflop_per_s": t["gflop_per_s"],
         "shared": t["shared"],
     }

@@ -25,10 +25,10 @@ program being compiled only, not to a user's own programs. A program of yours th
 
 Across processes, `use_cache` keeps the compiled programs in a directory (JAX's persistent
 compilation cache): a later process that runs the same configuration loads them instead of
-compiling. Measured (2-core CPU, fresh processes, cold cache then warm): ``jaxhoist simulate``
-of a full descent 12.4 s -> 5.6 s end to end, a 16-design ``jaxhoist sweep`` 16.7 s -> 9.2 s,
-``jaxhoist tolerance --samples 64`` 23.9 s -> 17.5 s (what remains is import, tracing and the
-runs themselves).
+compiling. Measured (2-core CPU, fresh processes, an empty cache then a second run):
+``jaxhoist simulate`` of a full descent 10.9-12.4 s -> 5.2-5.6 s end to end, a 16-design
+``jaxhoist sweep`` 16.7 s -> 9.2 s, ``jaxhoist tolerance --samples 64`` 22.2-24.5 s -> 17.1-17.5 s
+(what remains is import, tracing and the runs themselves; benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations

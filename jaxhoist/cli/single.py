@@ -111,8 +111,8 @@ def print_timing(timing: dict, cfg: SolverConfig) -> None:
             "" if compiled is None else f"; the compiled step counts {compiled:.1f} kflop, fused recomputation included"
         )
         print(
-            f"  achieved: {timing['gflop_per_s']:.2f} GFLOP/s (XLA's cost analysis of the step as written over its "
-            f"measured time{also})"
+            f"  achieved: {timing['gflop_per_s']:.2f} GFLOP/s (XLA's cost analysis of the step "
+            f"{timing.get('kflop_source', 'compiled')} over its measured time{also})"
         )
     print(
         f"run: {timing['n_steps']} steps, compile {timing['compile_s']:.2f} s, run {timing['run_s']:.3f} s = "
