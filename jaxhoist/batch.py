@@ -23,7 +23,7 @@ from .compilation import jit_quick
 from .deviation import DriveDeviation
 from .driver import advance_impl, check_inputs, finish_impl, n_records, split_needed, start_config, start_impl
 from .params import OPTIONAL_FIELDS, ROPE_FIELDS, SCALAR_FIELDS, HoistParams
-from .placement import default_chunk, on_devices, placer, sweep_devices
+from .placement import default_chunk, on_devices, one_design, placer, sweep_devices
 from .progress import COMPILING, Progress
 from .result import Result
 from .solver import SolverConfig
@@ -136,33 +136,42 @@ class BatchProgram:
         return self.run(*args)
 
 
+def batched(fn: Callable, in_axes: tuple, single: bool) -> Callable:
+    """``fn`` of one design over a chunk: vmapped with the named axis `AXIS`, or (``single``: a
+    chunk of one design) `one_design`."""
+    return one_design(fn, in_axes) if single else jax.vmap(fn, in_axes=in_axes, axis_name=AXIS)
+
+
 @functools.lru_cache(maxsize=32)
-def batch_start(config, p_tree, p_leaves, d_tree, d_leaves, devices) -> Callable:
+def batch_start(config, p_tree, p_leaves, d_tree, d_leaves, devices, single=False) -> Callable:
     """The jitted, vmapped initial states of a chunk, one program per
-    `jaxhoist.driver.start_config` and batch layout (shared by every run length)."""
+    `jaxhoist.driver.start_config`, batch layout and ``single`` (a chunk of one design,
+    `one_design`), shared by every run length."""
     in_axes = (jax.tree_util.tree_unflatten(p_tree, p_leaves), None, jax.tree_util.tree_unflatten(d_tree, d_leaves))
-    fn = jax.vmap(lambda p, prof, d: start_impl(p, prof, d, config), in_axes=in_axes)
+    fn = batched(lambda p, prof, d: start_impl(p, prof, d, config), in_axes, single)
     return jit_quick(on_devices(fn, devices, in_axes))  # runs once per chunk (jaxhoist.compilation)
 
 
 @functools.lru_cache(maxsize=32)
-def compiled_batch(config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, split=True, options=()) -> BatchProgram:
+def compiled_batch(
+    config, n_rec, p_tree, p_leaves, d_tree, d_leaves, devices, split=True, options=(), single=False
+) -> BatchProgram:
     """One compiled, vmapped simulation per (config, length, batch layout, devices, XLA
-    ``options`` of the run's program, `compile_options`): reused across chunks and
-    across calls (no re-tracing)."""
+    ``options`` of the run's program, `compile_options`, ``single``: a chunk of one design,
+    run as a single run, `one_design`): reused across chunks and across calls (no re-tracing)."""
     p_axes = jax.tree_util.tree_unflatten(p_tree, p_leaves)
     d_axes = jax.tree_util.tree_unflatten(d_tree, d_leaves)
     # A named axis lets the rare branches (restarts, impacts) stay branches under vmap. With
     # unbatched parameters every design has the same matrices: factor them once, for all.
-    shared = all(a is None for a in p_leaves)
+    axis, shared = (None, False) if single else (AXIS, all(a is None for a in p_leaves))
 
     def rest(p, prof, d, state, rec0):
-        _, recs = advance_impl(p, prof, d, config, state, n_rec, 0, AXIS, shared, split)
+        _, recs = advance_impl(p, prof, d, config, state, n_rec, 0, axis, shared, split)
         return finish_impl(rec0, recs)
 
     in_axes = (p_axes, None, d_axes, 0, 0)
-    fn = jax.vmap(rest, in_axes=in_axes, axis_name=AXIS)
-    start = batch_start(start_config(config), p_tree, p_leaves, d_tree, d_leaves, devices)
+    fn = batched(rest, in_axes, single)
+    start = batch_start(start_config(config), p_tree, p_leaves, d_tree, d_leaves, devices, single)
     run = jax.jit(on_devices(fn, devices, in_axes), compiler_options={k: v for k, v, _ in options})
     return BatchProgram(start, run)
 
@@ -215,7 +224,8 @@ def plan(params, profile, deviations, config, devices, chunk_size, compiler_opti
     d_leaves, d_tree = jax.tree_util.tree_flatten(d_axes, is_leaf=is_none)
     layout = (p_tree, tuple(p_leaves), d_tree, tuple(d_leaves))
     options = compile_options(compiler_options)
-    program = compiled_batch(config, n_rec, *layout, devices, split_needed(profile, config), options)
+    # A chunk of one design (a multiple of the device count: one device) runs as a single run.
+    program = compiled_batch(config, n_rec, *layout, devices, split_needed(profile, config), options, chunk == 1)
     return Plan(program, chunk, p_axes, d_axes, B, placer(devices))
 
 
@@ -302,6 +312,7 @@ def sweep(
             runs multi-host after ``jax.distributed.initialize()`` with ``devices=jax.devices()``.
         chunk_size: Designs per compiled call (rounded up to a multiple of the device count);
             default `jaxhoist.placement.CHUNK_PER_DEVICE` (32) per device. It bounds the memory of a call.
+            A chunk of one design runs `jaxhoist.simulate`'s program (`jaxhoist.placement.one_design`).
         progress: Print a progress line to stderr.
         compiler_options: XLA options of the run's program (``jax.jit``'s; None: XLA's
             defaults), e.g. `jaxhoist.compilation.quick_options()` for a sweep that runs about as

@@ -1,5 +1,5 @@
-"""Where a sweep's designs run: the devices it shards over, the designs per compiled call, and
-each device's share of the batch."""
+"""Where a sweep's designs run: the devices it shards over, the designs per compiled call,
+each device's share of the batch, and a chunk of one design run as a single run."""
 
 from __future__ import annotations
 
@@ -77,3 +77,24 @@ def placer(devices) -> Callable:
     return lambda tree, axes: jax.tree_util.tree_map(
         lambda x, a: jax.device_put(x, per_design(a, batched, replicated)), tree, axes, is_leaf=lambda x: x is None
     )
+
+
+def one_design(fn: Callable, in_axes: tuple) -> Callable:
+    """``fn`` of one design applied to a chunk of one: the batch axis (of size 1) taken off the
+    arguments' batched leaves (``in_axes`` 0, as for ``vmap``) and put back on every output.
+
+    A chunk of one design then runs the program of a single run (`jaxhoist.simulate`'s: the
+    stacked load, the looped factorisation, no explicit inverses), which is 1.6x faster than the
+    batch forms vmapped over one design (23.2 against 14.4 us a step, benchmarks/RESULTS.md).
+    """
+
+    def unbatched(tree, axes):  # axes: 0 (every leaf batched), or a pytree of 0 / None
+        if isinstance(axes, int):
+            return jax.tree_util.tree_map(lambda x: x[0], tree)
+        return jax.tree_util.tree_map(lambda x, a: x if a is None else x[0], tree, axes, is_leaf=lambda x: x is None)
+
+    def apply(*args):
+        out = fn(*(unbatched(x, a) if a is not None else x for x, a in zip(args, in_axes, strict=True)))
+        return jax.tree_util.tree_map(lambda x: x[None], out)
+
+    return apply

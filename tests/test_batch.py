@@ -65,6 +65,25 @@ def test_parameter_sweep_equals_single_runs(paper_params, paper_profile):
         np.testing.assert_allclose(np.asarray(res.tension_top[i]), np.asarray(one.tension_top), rtol=1e-10)
 
 
+def test_a_chunk_of_one_design_is_the_single_runs_program(paper_params, paper_profile):
+    # Chunks of one design drop the batch forms (shared factors, dense load blocks): they run
+    # what simulate runs, so every field equals simulate's bit for bit.
+    cfg = CFG.replace(t_end=0.5)
+    one = jax.devices()[:1]
+    xs = [2e-4, 6e-4]
+    devs = jax.vmap(lambda x: jh.DriveDeviation.paper(xi=x))(jnp.array(xs))
+    res = jh.sweep(paper_params, paper_profile, devs, cfg, devices=one, chunk_size=1)
+    heavy = jax.vmap(lambda m: paper_params.replace(m_c=m))(jnp.array([22e3]))  # a parameter batch of one
+    res_p = jh.sweep(heavy, paper_profile, jh.DriveDeviation.paper(xi=xs[1]), cfg, devices=one)
+    runs = [(res, i, paper_params, xs[i]) for i in range(2)] + [(res_p, 0, paper_params.replace(m_c=22e3), xs[1])]
+    for batch, i, params, xi in runs:
+        ref = jh.simulate(params, paper_profile, jh.DriveDeviation.paper(xi=xi), cfg)
+        for name, a, b in zip(ref._fields, batch, ref, strict=True):
+            if b is not None:  # (no equaliser: no strokes)
+                np.testing.assert_array_equal(np.asarray(a)[i], np.asarray(b), err_msg=name)
+    assert float(res_p.tension_bottom[0, 0, 0]) > float(res.tension_bottom[1, 0, 0]) + 1e3  # the heavier conveyance
+
+
 def test_per_rope_fields_are_never_taken_as_a_batch(paper_params, paper_profile):
     # Two designs on a two-rope hoist: lobes (1, 2) per rope, unbatched, beside xi of shape
     # (2, 2). Rank decides (1-d deviation fields are per rope), never a length compared with k.
