@@ -84,8 +84,9 @@ def one_design(fn: Callable, in_axes: tuple) -> Callable:
     arguments' batched leaves (``in_axes`` 0, as for ``vmap``) and put back on every output.
 
     A chunk of one design then runs the program of a single run (`jaxhoist.simulate`'s: the
-    stacked load, the looped factorisation, no explicit inverses), which is 1.6x faster than the
-    batch forms vmapped over one design (23.2 against 14.4 us a step, benchmarks/RESULTS.md).
+    stacked load, the looped factorisation, no explicit inverses), 1.6x faster than the batch
+    forms vmapped over one design: a one-design sweep took 14.7 us a step instead of 23.2
+    (simulate: 14.1; benchmarks/RESULTS.md).
     """
 
     def unbatched(tree, axes):  # axes: 0 (every leaf batched), or a pytree of 0 / None
