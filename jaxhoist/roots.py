@@ -50,6 +50,18 @@ def slope_program(fn: Callable, static_argnames: tuple[str, ...] = ()) -> LazyJi
     return LazyJit(value_and_slope, static_argnames=static_argnames)
 
 
+def program_slopes(program: LazyJit, limit: float, *args, **static) -> Callable:
+    """``x -> (f(x) - limit, f'(x))`` as floats from a `slope_program` called on float64 ``x``
+    and the search's other inputs ``args`` (static arguments by keyword): what
+    `largest_feasible` takes."""
+
+    def value_and_slope(x):
+        val, slope = program(jnp.float64(x), *args, **static)
+        return float(val) - limit, float(slope)
+
+    return value_and_slope
+
+
 def eager_slopes(f: Callable) -> Callable:
     """``x -> (f(x), f'(x))`` as floats by ``jax.jvp`` of ``f`` (a cheap, jitted ``f``)."""
 
@@ -70,8 +82,7 @@ def largest_feasible(value_and_slope: Callable, x_max: float, rtol: float, max_i
 
     Args:
         value_and_slope: ``x -> (f(x), f'(x))`` as floats, for a float x (`eager_slopes`, or
-            a `slope_program` called on the search's other inputs, its two 0-d arrays made
-            floats and the limit subtracted).
+            `program_slopes` of a `slope_program`).
         x_max: Upper end of the search [units of x]. rtol: Relative tolerance.
         max_iter: Most evaluations after f(0). scale: Scale of f for the |f| test.
     """

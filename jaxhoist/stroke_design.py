@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from . import equaliser as eqm
 from .motion import TrapezoidalProfile
 from .params import HoistParams
-from .roots import largest_feasible, slope_program
+from .roots import largest_feasible, program_slopes, slope_program
 from .solver import SolverConfig
 from .superposition import DESIGN_CONFIG
 from .xi_tolerance import descent, descent_config
@@ -86,10 +86,9 @@ def max_stroke_xi(
     free = eqm.unlimited(params)
     fixed, split = descent_config(free, profile, kappa_s, config)
 
-    def value_and_slope(xi):
-        val, slope = stroke_slope(jnp.float64(xi), free, profile, jnp.float64(kappa_s), config=fixed, split=split)
-        return float(val) - allowed, float(slope)
-
+    value_and_slope = program_slopes(
+        stroke_slope, allowed, free, profile, jnp.float64(kappa_s), config=fixed, split=split
+    )
     root = largest_feasible(value_and_slope, xi_max, rtol, max_iter, allowed)
     history = [(x, v + allowed) for x, v in root.history]
     at_zero = root.f0 + allowed

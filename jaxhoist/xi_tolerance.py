@@ -19,7 +19,7 @@ from .deviation import DriveDeviation
 from .driver import check_inputs, n_records, run_checked, simulated_time, split_needed
 from .motion import TrapezoidalProfile
 from .params import HoistParams
-from .roots import eager_slopes, largest_feasible, slope_program
+from .roots import eager_slopes, largest_feasible, program_slopes, slope_program
 from .solver import SolverConfig
 from .superposition import DESIGN_CONFIG, check_basis, drum_imbalance, superposable
 
@@ -114,12 +114,8 @@ def max_tolerable_xi(
     if not settle <= last:  # inside the compiled search the metric cannot check its window
         raise ValueError(f"settle = {settle:g} s leaves no samples: the run ends at t = {last:g} s")
     if basis is None:
-
-        def value_and_slope(xi):
-            args = (jnp.float64(xi), params, profile, jnp.float64(kappa_s))
-            val, slope = imbalance_slope(*args, config=fixed, settle=float(settle), split=split)
-            return float(val) - limit, float(slope)
-
+        statics = {"config": fixed, "settle": float(settle), "split": split}
+        value_and_slope = program_slopes(imbalance_slope, limit, params, profile, jnp.float64(kappa_s), **statics)
     else:
         if not superposable(params, config):
             raise ValueError(
