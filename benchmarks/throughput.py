@@ -64,48 +64,65 @@ def _patched(module, name: str, value):
 
 
 def side_by_side(
-    cfg: jh.SolverConfig, B: int, choices: dict, repeats: int = 5, deviation_batch: int = 0, compiles: int = 1
+    cfg: jh.SolverConfig,
+    B: int,
+    choices: dict,
+    repeats: int = 5,
+    deviation_batch: int = 0,
+    compiles: int = 1,
+    cases: list | None = None,
 ) -> list[dict]:
     """The same runs compiled under each of ``choices`` (label -> context manager factory active
-    while tracing), timed alternately in one process (best of ``repeats``): one ``simulate``, a
-    parameter sweep of ``B`` designs and, with ``deviation_batch`` > 0, a deviation sweep of
-    that many designs, per design-step; ``ratio`` = first / second choice; ``compile_s``: the
-    time to trace and compile each choice (``compiles`` > 1: the best of that many, compiled
-    alternately)."""
-    from jaxhoist.batch import AXIS, batch_axes
+    while the batch is laid out and traced), timed alternately in one process (best of
+    ``repeats``): one ``simulate``, a parameter sweep of ``B`` designs and, with
+    ``deviation_batch`` > 0, a deviation sweep of that many designs, per design-step (or
+    ``cases``: ``(label, params, deviations)`` triples, "single" for one design); each batch
+    laid out as `jaxhoist.sweep` lays it out (`jaxhoist.batching.share_uniform`); ``ratio`` =
+    first / second choice; ``compile_s``: the time to trace and compile each choice
+    (``compiles`` > 1: the best of that many, compiled alternately)."""
+    from jaxhoist import batching
     from jaxhoist.driver import n_records, run_impl, split_needed
 
     n, split = n_records(PROFILE, cfg), split_needed(PROFILE, cfg)
     dev1 = jh.DriveDeviation.paper(xi=5e-4)
-    cases = [("single", P, dev1, False), (f"parameter sweep B = {B}", parameters(B), dev1, False)]
-    if deviation_batch:
-        cases.append((f"deviation sweep B = {deviation_batch}", P, deviations(deviation_batch, *TIGHT), True))
+    if cases is None:
+        cases = [("single", P, dev1), (f"parameter sweep B = {B}", parameters(B), dev1)]
+        if deviation_batch:
+            cases.append((f"deviation sweep B = {deviation_batch}", P, deviations(deviation_batch, *TIGHT)))
     rows = []
-    for kind, params, devs, shared in cases:  # shared: the designs share the parameters
-        p_axes, d_axes, size = batch_axes(params, devs) if kind != "single" else (None, None, 1)
+    for kind, params, devs in cases:
         progs, compile_s = {}, dict.fromkeys(choices, float("inf"))
         for _ in range(compiles):
             for name, choice in choices.items():
                 with choice():
                     if kind == "single":
-                        fn = jax.jit(lambda p, d: run_impl(p, PROFILE, d, cfg, n, split=split).tension_bottom)
-                    else:
-                        one = lambda p, d, s=shared: (
-                            run_impl(p, PROFILE, d, cfg, n, batch_axis=AXIS, shared=s, split=split).tension_bottom
+                        fn, inputs = (
+                            jax.jit(lambda p, d: run_impl(p, PROFILE, d, cfg, n, split=split).tension_bottom),
+                            (params, devs),
                         )
-                        fn = jax.jit(jax.vmap(one, in_axes=(p_axes, d_axes), axis_name=AXIS))
+                    else:
+                        p_axes, d_axes, size = batching.batch_axes(params, devs)
+                        *inputs, p_axes, d_axes = batching.share_uniform(params, devs, p_axes, d_axes, size)
+                        shared = all(a is None for a in jax.tree_util.tree_leaves(p_axes, is_leaf=lambda a: a is None))
+                        one = lambda p, d, s=shared: (
+                            run_impl(
+                                p, PROFILE, d, cfg, n, batch_axis=batching.AXIS, shared=s, split=split
+                            ).tension_bottom
+                        )
+                        fn = jax.jit(jax.vmap(one, in_axes=(p_axes, d_axes), axis_name=batching.AXIS))
                     t0 = time.perf_counter()
-                    progs[name] = fn.lower(params, devs).compile()
+                    progs[name] = (fn.lower(*inputs).compile(), tuple(inputs))
                     compile_s[name] = min(compile_s[name], time.perf_counter() - t0)
-        outs = {name: c(params, devs) for name, c in progs.items()}
+        size = 1 if kind == "single" else batching.batch_axes(params, devs)[2]
+        outs = {name: c(*args) for name, (c, args) in progs.items()}
         best = dict.fromkeys(progs, float("inf"))
         for _ in range(repeats):
-            for name, c in progs.items():
+            for name, (c, args) in progs.items():
                 t0 = time.perf_counter()
-                jax.block_until_ready(c(params, devs))
+                jax.block_until_ready(c(*args))
                 best[name] = min(best[name], time.perf_counter() - t0)
         us = {name: 1e6 * t / (size * n * cfg.record_every) for name, t in best.items()}
-        first, second = list(choices)
+        first, second = list(choices)[:2]
         ref = outs[first]
         rows.append(
             {
@@ -117,6 +134,26 @@ def side_by_side(
             }
         )
     return rows
+
+
+def shared_leaves(cfg: jh.SolverConfig, B: int, B_dev: int, repeats: int = 5) -> list[dict]:
+    """Batched leaves whose designs agree passed unbatched (`jaxhoist.batching.share_uniform`,
+    as `jaxhoist.sweep` does) against every leaf batched, `side_by_side`: the parameter sweep
+    of `parameters` (built with ``jax.vmap``: every leaf batched, two varied) and a deviation
+    sweep whose parameters are ``B_dev`` copies of one design."""
+    from jaxhoist import batching
+
+    copies = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B_dev,) + jnp.shape(x)), P)
+    cases = [
+        (f"parameter sweep B = {B} (m_c, Qa varied)", parameters(B), jh.DriveDeviation.paper(xi=5e-4)),
+        (f"deviation sweep B = {B_dev}, parameters batched", copies, deviations(B_dev, *TIGHT)),
+    ]
+    every = lambda params, devs, p_axes, d_axes, B: (params, devs, p_axes, d_axes)
+    choices = {
+        "uniform leaves shared": lambda: contextlib.nullcontext(),
+        "every leaf batched": lambda: _patched(batching, "share_uniform", every),
+    }
+    return side_by_side(cfg, B, choices, repeats, cases=cases)
 
 
 def factorisations(cfg: jh.SolverConfig, B: int, repeats: int = 5) -> list[dict]:
@@ -230,6 +267,7 @@ def throughput(quick: bool) -> dict:
     out["factorisation"] = factorisations(split_cfg, B_par)
     out["load_form"] = load_forms(split_cfg, B_par)
     out["factor_form"] = factor_forms(split_cfg, B_par)
+    out["shared_leaves"] = shared_leaves(split_cfg, B_par, split_sizes(quick)[0])
 
     # Slack-heavy against tight designs over full descents (one compiled program: same shapes).
     B = 4 if quick else 16
@@ -405,6 +443,23 @@ def markdown(t: dict) -> list[str]:
             note,
             t["factor_form"],
             "unrolled / looped",
+            compile_columns=True,
+        )
+    if "shared_leaves" in t:
+        note = [
+            "`jaxhoist.sweep` passes a batched leaf whose designs all hold the same value unbatched "
+            "(`jaxhoist.batching.share_uniform`): what depends on such leaves only is computed once for "
+            "the batch, and designs whose parameters all agree share their matrices and factorisations. "
+            "The parameter sweep is the one of the throughput table (built with `jax.vmap`, which batches "
+            "every leaf; two of them varied); the deviation sweep passes the parameters as copies of one "
+            "design.",
+            "",
+        ]
+        L += _comparison(
+            "Uniform leaves shared against every leaf batched (same runs side by side)",
+            note,
+            t["shared_leaves"],
+            "shared / batched",
             compile_columns=True,
         )
     s = t["slack"]

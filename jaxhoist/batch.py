@@ -16,96 +16,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import deviation as deviation_module
-from . import equaliser as equaliser_module
 from . import limits
 from . import params as params_module
+from .batching import AXIS, batch_axes, share_uniform, take
 from .compilation import jit_quick
 from .deviation import DriveDeviation
 from .driver import advance_impl, check_inputs, finish_impl, n_records, split_needed, start_config, start_impl
-from .params import OPTIONAL_FIELDS, ROPE_FIELDS, SCALAR_FIELDS, HoistParams
+from .params import HoistParams
 from .placement import default_chunk, on_devices, one_design, placer, sweep_devices
 from .progress import COMPILING, Progress
 from .result import Result
 from .solver import SolverConfig
-
-#: Name of the vmapped design axis (lets rare branches stay branches, see frames.any_design).
-AXIS = "designs"
-
-
-def batch_axes(params: HoistParams, deviations: DriveDeviation):
-    """in_axes pytrees (0 or None per leaf) and the batch size B, from the leaves' ranks.
-
-    Unambiguous by rank, never by comparing a length with k: a rope field of ``params`` (and a
-    per-cylinder field of its equaliser) is batched when it is 2-d ``(B, k)``, a scalar field
-    (and ``Equaliser.circuit_stiffness``) when it is 1-d ``(B,)``; a deviation field when it
-    is 2-d ``(B, k)`` (1-d deviation fields are per rope).
-
-    Raises:
-        ValueError: For a leaf of the wrong rank, disagreeing batch sizes, or no batched leaf.
-    """
-    sizes: dict[str, int] = {}
-    p_axes: dict[str, int | None] = {}
-    # Optional per-rope fields (breaking_force), when given, batch like the rope fields.
-    present = [n for n in OPTIONAL_FIELDS if getattr(params, n) is not None]
-    fields = [
-        (f"HoistParams.{name}", getattr(params, name), name not in SCALAR_FIELDS)
-        for name in ROPE_FIELDS + SCALAR_FIELDS + tuple(present)
-    ]
-    if params.equaliser is not None:
-        eq = params.equaliser
-        fields += [
-            (f"Equaliser.{name}", getattr(eq, name), name in equaliser_module.CYLINDER_FIELDS)
-            for name in equaliser_module.FIELDS
-            if getattr(eq, name) is not None
-        ]
-    for label, x, per_rope in fields:
-        expected = 1 if per_rope else 0
-        if x.ndim == expected + 1:
-            p_axes[label] = 0
-            sizes[label] = x.shape[0]
-        elif x.ndim == expected:
-            p_axes[label] = None
-        else:
-            raise ValueError(
-                f"{label} has shape {x.shape}; expected {'(k,)' if expected else '()'} or with one leading batch axis"
-            )
-    d_axes: dict[str, int | None] = {}
-    for name in deviation_module.FIELDS:
-        x = getattr(deviations, name)
-        d_axes[name] = 0 if x.ndim == 2 else None
-        if x.ndim == 2:
-            sizes[f"DriveDeviation.{name}"] = x.shape[0]
-    if len(set(sizes.values())) > 1:
-        raise ValueError(f"batched leaves disagree on the batch size: {sizes}")
-    if not sizes:
-        raise ValueError(
-            "nothing to sweep: no leaf of params or deviations has a leading batch axis "
-            "(deviation fields need shape (B, k), params rope fields (B, k), scalar fields (B,))"
-        )
-    B = next(iter(sizes.values()))
-    pa = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(params), [p_axes[n] for n in leaf_labels(params)])
-    da = jax.tree_util.tree_unflatten(
-        jax.tree_util.tree_structure(deviations), [d_axes[n] for n in deviation_module.FIELDS]
-    )
-    return pa, da, B
-
-
-def leaf_labels(params: HoistParams) -> list[str]:
-    """``"HoistParams.<field>"`` or ``"Equaliser.<field>"`` of each leaf of ``params``, in order."""
-    out = []
-    for path, _ in jax.tree_util.tree_flatten_with_path(params)[0]:
-        nested = len(path) > 1 and path[0].name == "equaliser"
-        out.append(f"Equaliser.{path[1].name}" if nested else f"HoistParams.{path[0].name}")
-    return out
-
-
-def take(tree, axes, idx):
-    """Slice the batched leaves of ``tree`` at ``idx`` (an index or index array), on the host
-    (NumPy: indexing a jax array op by op compiles a gather per shape): concrete, addressable
-    leaves only, as `plan` and `chunk_inputs` have them."""
-    return jax.tree_util.tree_map(
-        lambda x, a: x if a is None else jnp.asarray(np.asarray(x)[idx]), tree, axes, is_leaf=lambda x: x is None
-    )
 
 
 class BatchProgram:
@@ -177,11 +98,14 @@ def compiled_batch(
 
 
 class Plan(NamedTuple):
-    """How `sweep` runs a batch: the program of one chunk, the chunk size, the batch layout
-    (`batch_axes`) and how a chunk's inputs are placed on the devices."""
+    """How `sweep` runs a batch: the program of one chunk, the chunk size, the batch's inputs
+    and layout (`jaxhoist.batching.share_uniform`: uniform leaves unbatched) and how a chunk's
+    inputs are placed on the devices."""
 
     program: BatchProgram
     chunk: int
+    params: HoistParams
+    deviations: DriveDeviation
     p_axes: object
     d_axes: object
     size: int
@@ -207,6 +131,7 @@ def plan(params, profile, deviations, config, devices, chunk_size, compiler_opti
     p_axes, d_axes, B = batch_axes(params, deviations)
     params_module.check_values(params)
     deviation_module.check_values(deviations)
+    params, deviations, p_axes, d_axes = share_uniform(params, deviations, p_axes, d_axes, B)
     check_inputs(take(params, p_axes, 0), profile, take(deviations, d_axes, 0), config)
     # Both from the caller's ``devices``: resolved twice, ``jax.devices()[:1]`` (None once
     # resolved) would read as "every device" the second time.
@@ -226,14 +151,15 @@ def plan(params, profile, deviations, config, devices, chunk_size, compiler_opti
     options = compile_options(compiler_options)
     # A chunk of one design (a multiple of the device count: one device) runs as a single run.
     program = compiled_batch(config, n_rec, *layout, devices, split_needed(profile, config), options, chunk == 1)
-    return Plan(program, chunk, p_axes, d_axes, B, placer(devices))
+    return Plan(program, chunk, params, deviations, p_axes, d_axes, B, placer(devices))
 
 
-def chunk_inputs(pl: Plan, params, deviations, first: int):
+def chunk_inputs(pl: Plan, first: int):
     """The ``(params, deviations)`` of the chunk that starts at design ``first``, placed on the
     devices; the last chunk is padded with the last design."""
     idx = np.minimum(np.arange(first, first + pl.chunk), pl.size - 1)
-    return pl.shard(take(params, pl.p_axes, idx), pl.p_axes), pl.shard(take(deviations, pl.d_axes, idx), pl.d_axes)
+    p, d = take(pl.params, pl.p_axes, idx), take(pl.deviations, pl.d_axes, idx)
+    return pl.shard(p, pl.p_axes), pl.shard(d, pl.d_axes)
 
 
 def compile_ahead(
@@ -264,7 +190,7 @@ def compile_ahead(
     pending = pl.program.pending
     if pending is not None and not (pending.done() and pending.exception() is not None):
         return pending  # compiled, or in flight (a failed compilation is tried again)
-    p, d = chunk_inputs(pl, params, deviations, 0)
+    p, d = chunk_inputs(pl, 0)
     future: concurrent.futures.Future = concurrent.futures.Future()
 
     def work():
@@ -292,9 +218,12 @@ def sweep(
     """Simulate a batch of designs.
 
     Any leaf of ``params`` / ``deviations`` may carry a leading batch axis of size B (see
-    `batch_axes`). The batch runs in chunks of ``chunk_size`` designs (bounding memory),
-    each one vmapped, jit-compiled call of two programs (the initial states, shared by every
-    run length, then the run from them; compiled once). Batched values are validated
+    `jaxhoist.batching.batch_axes`); a batched leaf whose B values are all the same runs
+    unbatched (`jaxhoist.batching.share_uniform`: what depends on it only is computed once,
+    and designs whose parameters agree share their factorisations). The batch runs in chunks
+    of ``chunk_size`` designs (bounding memory), each one vmapped, jit-compiled call of two
+    programs (the initial states, shared by every run length, then the run from them; compiled
+    once). Batched values are validated
     concretely (the same rules as the constructors). Results equal one-at-a-time
     `jaxhoist.simulate` to round-off. A diverged design does not raise: it is flagged
     in ``Result.status`` (with a warning).
@@ -328,7 +257,7 @@ def sweep(
     with Progress("sweep", B, enabled=progress) as bar:
         bar.phase(f"0/{B} designs, {COMPILING}")
         for first in range(0, B, chunk):
-            p, d = chunk_inputs(pl, params, deviations, first)
+            p, d = chunk_inputs(pl, first)
             out = pl.program(p, profile, d)
             keep = min(chunk, B - first)
             parts.append(jax.tree_util.tree_map(lambda x, keep=keep: np.asarray(x)[:keep], out))

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 
 from . import constraints as cons
-from .batch import AXIS, batch_axes
+from .batching import AXIS, batch_axes, share_uniform
 from .deviation import DriveDeviation
 from .driver import advance_impl, check_inputs, n_records, plan_group, run, split_needed, start_impl
 from .frames import plan, plans, prepare, state_rows, unrolled_factor
@@ -100,12 +100,14 @@ def time_batched_step(
     """`time_step` for one batched step of a sweep (`jaxhoist.sweep` inputs, one chunk).
 
     Any leaf of ``params`` / ``deviations`` may carry the batch axis (see
-    `jaxhoist.batch.batch_axes`); designs sharing parameters share assembly and
-    factorisation, as in `jaxhoist.sweep`. Adds ``batch`` (B), ``shared``,
+    `jaxhoist.batching.batch_axes`); laid out as `jaxhoist.sweep` lays them out (batched
+    leaves whose designs agree unbatched, `jaxhoist.batching.share_uniform`), so designs
+    sharing parameters share assembly and factorisation, as in the sweep. Adds ``batch`` (B), ``shared``,
     ``us_per_design_step`` (``us_per_call`` / B), and the flop counts of the module docstring.
     """
     cfg = config or SolverConfig()
     p_axes, d_axes, B = batch_axes(params, deviations)
+    params, deviations, p_axes, d_axes = share_uniform(params, deviations, p_axes, d_axes, B)
     out = split_step(params, profile, deviations, cfg, (p_axes, d_axes, B), repeats)
     out["us_per_design_step"] = {k: v / B for k, v in out["us_per_call"].items()}
     return out
