@@ -123,7 +123,7 @@ def share_uniform(params: HoistParams, deviations: DriveDeviation, p_axes, d_axe
     d_leaves, d_tree = jax.tree_util.tree_flatten(deviations)
     leaves = p_leaves + d_leaves
     # The axes in the inputs' own structure (one per leaf: a None field has none).
-    axes = p_tree.flatten_up_to(p_axes) + d_tree.flatten_up_to(d_axes)
+    axes = p_tree.flatten_up_to(p_axes) + d_tree.flatten_up_to(d_axes)  # type: ignore[attr-defined]
     batched = [j for j, a in enumerate(axes) if a is not None]
     if B > 1:
         varied = [j for j in batched if not _uniform(leaves[j], B)]
