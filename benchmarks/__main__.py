@@ -613,7 +613,7 @@ def main(argv=None):
         help="comma-separated sections to run (others keep their results from the last results.json, "
         "each with its date); default: all",
     )
-    ap.add_argument("--timeout", type=float, default=600.0, help="seconds allowed per section (default 600)")
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds allowed per section (default 900)")
     ap.add_argument(
         "--profile",
         action="store_true",

@@ -267,7 +267,7 @@ def throughput(quick: bool) -> dict:
     out["factorisation"] = factorisations(split_cfg, B_par)
     out["load_form"] = load_forms(split_cfg, B_par)
     out["factor_form"] = factor_forms(split_cfg, B_par)
-    out["shared_leaves"] = shared_leaves(split_cfg, B_par, split_sizes(quick)[0])
+    out["shared_leaves"] = shared_leaves(split_cfg, B_par, split_sizes(quick)[0], repeats=3)
 
     # Slack-heavy against tight designs over full descents (one compiled program: same shapes).
     B = 4 if quick else 16
