@@ -386,7 +386,10 @@ def markdown(t: dict) -> list[str]:
         f"{t['t_end_s']:g} s simulated per design, after compilation)",
         "",
         f"NumPy peer in the same run: {t['numpy_us_per_step']:.0f} us/step. Sweeps run in one chunk "
-        "(`chunk_size = B`).",
+        "(`chunk_size = B`). Deviation sweeps: designs differing in the radius error xi of drum 2; "
+        "parameter sweeps: hoists whose conveyance mass m_c and ropes' axial stiffness Qa are scaled by "
+        "0.8..1.2, built with `jax.vmap` (every leaf batched: the sweep runs the leaves they agree on "
+        "unbatched, see below).",
         "",
         "Cores: 1 is one JAX CPU device; more is one device per core, the designs sharded over them "
         "(`jaxhoist.sweep_devices`, each device running its own share with no communication), each such "

@@ -223,10 +223,9 @@ def sweep(
     and designs whose parameters agree share their factorisations). The batch runs in chunks
     of ``chunk_size`` designs (bounding memory), each one vmapped, jit-compiled call of two
     programs (the initial states, shared by every run length, then the run from them; compiled
-    once). Batched values are validated
-    concretely (the same rules as the constructors). Results equal one-at-a-time
-    `jaxhoist.simulate` to round-off. A diverged design does not raise: it is flagged
-    in ``Result.status`` (with a warning).
+    once). Batched values are validated concretely (the same rules as the constructors).
+    Results equal one-at-a-time `jaxhoist.simulate` to round-off. A diverged design does not
+    raise: it is flagged in ``Result.status`` (with a warning).
 
     Args:
         params: Hoist parameters, possibly with batched leaves.
