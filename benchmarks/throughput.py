@@ -14,6 +14,7 @@ and (a section of its own) the ``jaxhoist tolerance`` command end to end.
 from __future__ import annotations
 
 import contextlib
+import os
 import subprocess
 import sys
 import tempfile
@@ -238,6 +239,7 @@ def throughput(quick: bool) -> dict:
     steps = round(t_end / cfg.dt)
     dev1 = jh.DriveDeviation.paper(xi=5e-4)
     out: dict = {"t_end_s": t_end, "steps": steps, "n_elements": cfg.n_elements, "dt_s": cfg.dt}
+    out["load_average"] = [os.getloadavg()[0]]  # of the machine (1 min), here and at the end
     out["numpy_us_per_step"] = 1e6 * numpy_peer_seconds(t_end) / steps
 
     # One device, and (where the process has one CPU device per core, as python -m benchmarks
@@ -290,6 +292,7 @@ def throughput(quick: bool) -> dict:
         "ratio": sweeps["slack-heavy"]["us_per_design_step"] / sweeps["tight"]["us_per_design_step"],
     }
 
+    out["load_average"].append(os.getloadavg()[0])
     return out
 
 
@@ -379,6 +382,20 @@ def _devices_note(devices: list[str] | None) -> list[str]:
     return [note, ""]
 
 
+def _load_note(load: list[float] | None) -> list[str]:
+    """The machine's load average at the start and the end of the section, as context for the
+    absolute times (ratios measured side by side are what compares)."""
+    if not load:  # results from before the load was recorded
+        return []
+    cores = os.cpu_count() or 1
+    return [
+        f"Load average of the machine (1 min) at the start and the end of this section: {load[0]:.2f} and "
+        f"{load[-1]:.2f} on {cores} cores (the benchmark itself keeps one or two cores busy). Absolute times on "
+        "these shared machines also vary between runs at such a load: compare the ratios measured side by side.",
+        "",
+    ]
+
+
 def markdown(t: dict) -> list[str]:
     """The RESULTS.md section of `throughput`."""
     L = [
@@ -396,6 +413,7 @@ def markdown(t: dict) -> list[str]:
         "row measured right after its one-device row.",
         "",
         *_devices_note(t.get("devices")),
+        *_load_note(t.get("load_average")),
         "| run | B | cores | us per design-step | design-steps/s | full descents/min | NumPy peer / this | compile s |",
         "|---|---|---|---|---|---|---|---|",
     ]
