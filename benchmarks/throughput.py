@@ -102,9 +102,8 @@ def side_by_side(
                             (params, devs),
                         )
                     else:
-                        p_axes, d_axes, size = batching.batch_axes(params, devs)
-                        *inputs, p_axes, d_axes = batching.share_uniform(params, devs, p_axes, d_axes, size)
-                        shared = all(a is None for a in jax.tree_util.tree_leaves(p_axes, is_leaf=lambda a: a is None))
+                        *inputs, p_axes, d_axes, _ = batching.layout(params, devs)
+                        shared = batching.parameters_shared(p_axes)
                         one = lambda p, d, s=shared: (
                             run_impl(
                                 p, PROFILE, d, cfg, n, batch_axis=batching.AXIS, shared=s, split=split

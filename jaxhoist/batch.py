@@ -18,7 +18,7 @@ import numpy as np
 from . import deviation as deviation_module
 from . import limits
 from . import params as params_module
-from .batching import AXIS, batch_axes, share_uniform, take
+from .batching import AXIS, layout, parameters_shared, take
 from .compilation import jit_quick
 from .deviation import DriveDeviation
 from .driver import advance_impl, check_inputs, finish_impl, n_records, split_needed, start_config, start_impl
@@ -84,7 +84,7 @@ def compiled_batch(
     d_axes = jax.tree_util.tree_unflatten(d_tree, d_leaves)
     # A named axis lets the rare branches (restarts, impacts) stay branches under vmap. With
     # unbatched parameters every design has the same matrices: factor them once, for all.
-    axis, shared = (None, False) if single else (AXIS, all(a is None for a in p_leaves))
+    axis, shared = (None, False) if single else (AXIS, parameters_shared(p_axes))
 
     def rest(p, prof, d, state, rec0):
         _, recs = advance_impl(p, prof, d, config, state, n_rec, 0, axis, shared, split)
@@ -99,7 +99,7 @@ def compiled_batch(
 
 class Plan(NamedTuple):
     """How `sweep` runs a batch: the program of one chunk, the chunk size, the batch's inputs
-    and layout (`jaxhoist.batching.share_uniform`: uniform leaves unbatched) and how a chunk's
+    and layout (`jaxhoist.batching.layout`: uniform leaves unbatched) and how a chunk's
     inputs are placed on the devices."""
 
     program: BatchProgram
@@ -128,10 +128,9 @@ def compile_options(options) -> tuple:
 
 def plan(params, profile, deviations, config, devices, chunk_size, compiler_options=None) -> Plan:
     """Validate a batch (see `sweep`) and choose its chunk program (ValueError on bad input)."""
-    p_axes, d_axes, B = batch_axes(params, deviations)
+    params, deviations, p_axes, d_axes, B = layout(params, deviations)
     params_module.check_values(params)
     deviation_module.check_values(deviations)
-    params, deviations, p_axes, d_axes = share_uniform(params, deviations, p_axes, d_axes, B)
     check_inputs(take(params, p_axes, 0), profile, take(deviations, d_axes, 0), config)
     # Both from the caller's ``devices``: resolved twice, ``jax.devices()[:1]`` (None once
     # resolved) would read as "every device" the second time.
@@ -147,10 +146,10 @@ def plan(params, profile, deviations, config, devices, chunk_size, compiler_opti
     is_none = lambda x: x is None
     p_leaves, p_tree = jax.tree_util.tree_flatten(p_axes, is_leaf=is_none)
     d_leaves, d_tree = jax.tree_util.tree_flatten(d_axes, is_leaf=is_none)
-    layout = (p_tree, tuple(p_leaves), d_tree, tuple(d_leaves))
+    axes_key = (p_tree, tuple(p_leaves), d_tree, tuple(d_leaves))
     options = compile_options(compiler_options)
     # A chunk of one design (a multiple of the device count: one device) runs as a single run.
-    program = compiled_batch(config, n_rec, *layout, devices, split_needed(profile, config), options, chunk == 1)
+    program = compiled_batch(config, n_rec, *axes_key, devices, split_needed(profile, config), options, chunk == 1)
     return Plan(program, chunk, params, deviations, p_axes, d_axes, B, placer(devices))
 
 

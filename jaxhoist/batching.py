@@ -2,7 +2,8 @@
 
 `batch_axes` reads the layout from the leaves' ranks; `share_uniform` unbatches every batched
 leaf whose designs all hold the same value, so that ``vmap`` computes what depends on it once
-for the whole batch instead of once per design (`jaxhoist.sweep` does it before compiling).
+for the whole batch instead of once per design; `layout` does both, as `jaxhoist.sweep` does
+before compiling.
 """
 
 from __future__ import annotations
@@ -140,3 +141,19 @@ def share_uniform(params: HoistParams, deviations: DriveDeviation, p_axes, d_axe
         jax.tree_util.tree_unflatten(p_tree, axes[:n]),
         jax.tree_util.tree_unflatten(d_tree, axes[n:]),
     )
+
+
+def layout(params: HoistParams, deviations: DriveDeviation):
+    """How `jaxhoist.sweep` lays out a batch: `batch_axes`, then `share_uniform`.
+
+    Returns:
+        ``(params, deviations, p_axes, d_axes, B)``.
+    """
+    p_axes, d_axes, B = batch_axes(params, deviations)
+    return (*share_uniform(params, deviations, p_axes, d_axes, B), B)
+
+
+def parameters_shared(p_axes) -> bool:
+    """Whether no leaf of the parameters' in_axes ``p_axes`` is batched: every design then has
+    the same matrices, factored once for the whole batch."""
+    return all(a is None for a in jax.tree_util.tree_leaves(p_axes, is_leaf=lambda a: a is None))

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 
 from . import constraints as cons
-from .batching import AXIS, batch_axes, share_uniform
+from .batching import AXIS, layout, parameters_shared
 from .deviation import DriveDeviation
 from .driver import advance_impl, check_inputs, n_records, plan_group, run, split_needed, start_impl
 from .frames import plan, plans, prepare, state_rows, unrolled_factor
@@ -99,15 +99,14 @@ def time_batched_step(
 ) -> dict:
     """`time_step` for one batched step of a sweep (`jaxhoist.sweep` inputs, one chunk).
 
-    Any leaf of ``params`` / ``deviations`` may carry the batch axis (see
-    `jaxhoist.batching.batch_axes`); laid out as `jaxhoist.sweep` lays them out (batched
-    leaves whose designs agree unbatched, `jaxhoist.batching.share_uniform`), so designs
-    sharing parameters share assembly and factorisation, as in the sweep. Adds ``batch`` (B), ``shared``,
-    ``us_per_design_step`` (``us_per_call`` / B), and the flop counts of the module docstring.
+    Any leaf of ``params`` / ``deviations`` may carry the batch axis, laid out as the sweep
+    lays it out (`jaxhoist.batching.layout`: batched leaves whose designs agree unbatched), so
+    designs sharing parameters share assembly and factorisation, as in the sweep. Adds
+    ``batch`` (B), ``shared``, ``us_per_design_step`` (``us_per_call`` / B), and the flop
+    counts of the module docstring.
     """
     cfg = config or SolverConfig()
-    p_axes, d_axes, B = batch_axes(params, deviations)
-    params, deviations, p_axes, d_axes = share_uniform(params, deviations, p_axes, d_axes, B)
+    params, deviations, p_axes, d_axes, B = layout(params, deviations)
     out = split_step(params, profile, deviations, cfg, (p_axes, d_axes, B), repeats)
     out["us_per_design_step"] = {k: v / B for k, v in out["us_per_call"].items()}
     return out
@@ -116,7 +115,6 @@ def time_batched_step(
 def split_step(params, profile, dev, cfg: SolverConfig, batch=None, repeats: int = 20) -> dict:
     """The per-step split of `time_step` (``batch`` None) or `time_batched_step`
     (``batch`` = ``(p_axes, d_axes, B)``)."""
-    is_none = lambda x: x is None
     if batch is None:
         axis, shared, B = None, False, 1
 
@@ -124,7 +122,7 @@ def split_step(params, profile, dev, cfg: SolverConfig, batch=None, repeats: int
             return f
     else:
         p_axes, d_axes, B = batch
-        shared = all(a is None for a in jax.tree_util.tree_flatten(p_axes, is_leaf=is_none)[0])
+        shared = parameters_shared(p_axes)
 
         def vm(f, extra=()):  # f(params, dev, *extra, [x]) vmapped as jaxhoist.sweep does; x unbatched
             def g(p, d, *xs):
